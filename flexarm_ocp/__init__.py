@@ -1,0 +1,23 @@
+"""flexarm_ocp: finite-element models, simulation, control design and trajectory planning for
+flexible-link robot arms, built on CasADi.
+
+Data flows one way: arm description → model → (simulate | linearize | plan) → results.
+
+>>> import flexarm_ocp as fa
+>>> arm = fa.load_arm("paper")                       # doctest: +SKIP
+>>> model = fa.FlexibleArmModel(arm)                 # doctest: +SKIP
+>>> model.natural_frequencies(clamped=True)          # doctest: +SKIP
+"""
+from .arm import Arm, Link, Payload, load_arm
+from .errors import ArmConfigError, FlexarmError, ModelInputError
+from .model import FlexibleArmModel
+from .modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
+from .presets import PRESET_DESCRIPTIONS, preset_names
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Arm", "Link", "Payload", "load_arm", "preset_names", "PRESET_DESCRIPTIONS",
+    "FlexibleArmModel", "Equilibrium", "ModalResult", "static_equilibrium", "modal_analysis",
+    "FlexarmError", "ArmConfigError", "ModelInputError",
+]

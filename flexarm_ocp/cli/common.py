@@ -1,0 +1,140 @@
+"""Helpers shared by the ``flexarm`` subcommands: argument types, output, atomic files."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+
+from ..errors import FlexarmError
+
+
+class UsageError(FlexarmError, argparse.ArgumentTypeError):
+    """Bad command-line usage (exit status 2); argparse reports it when raised by a type."""
+
+
+def parse_angle(text: str) -> float:
+    """Parse one angle: radians by default, degrees with a ``deg`` suffix (``90deg``).
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"1.5708"``, ``"90deg"``, ``"-45 deg"``, ``"0.5rad"``.
+
+    Returns
+    -------
+    float
+        The angle in radians.
+    """
+    t = text.strip().lower().replace(" ", "")
+    scale = 1.0
+    for suffix, factor in (("deg", math.pi / 180), ("°", math.pi / 180), ("rad", 1.0)):
+        if t.endswith(suffix):
+            t, scale = t[: -len(suffix)], factor
+            break
+    try:
+        value = float(t) * scale
+    except ValueError:
+        raise UsageError(f"angle {text!r} is not allowed: give a number in radians or with "
+                         "a 'deg' suffix, e.g. 1.57 or 90deg") from None
+    if not math.isfinite(value):
+        raise UsageError(f"angle {text!r} is not allowed: must be finite")
+    return value
+
+
+def parse_angles(text: str) -> list[float]:
+    """Parse a comma-separated list of angles, one per joint (see :func:`parse_angle`).
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"90deg"`` or ``"90deg,-30deg"``.
+
+    Returns
+    -------
+    list of float
+        Angles in radians.
+    """
+    parts = [p for p in text.split(",")]
+    if not text.strip() or any(not p.strip() for p in parts):
+        raise UsageError(f"angles {text!r} are not allowed: give one angle per joint, "
+                         "comma-separated, e.g. 90deg or 90deg,-30deg")
+    return [parse_angle(p) for p in parts]
+
+
+def positive_float(name: str):
+    """An argparse type: a finite float > 0, with an error that names the option."""
+    def convert(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number > 0")
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a finite number > 0")
+        return value
+    return convert
+
+
+def positive_int(name: str):
+    """An argparse type: an integer >= 1, with an error that names the option."""
+    def convert(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer >= 1")
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer >= 1")
+        return value
+    return convert
+
+
+def print_json(obj) -> None:
+    """Print one JSON object on stdout (and nothing else)."""
+    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+def check_output_path(path: str, what: str) -> None:
+    """Fail early, before any work, if an output file cannot be written.
+
+    Parameters
+    ----------
+    path : str
+        Output file.
+    what : str
+        Option name for the message, e.g. ``--out``.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"{what} {path!r}: folder {folder!r} does not exist")
+    if os.path.isdir(path):
+        raise UsageError(f"{what} {path!r} is a folder, not a file")
+    if not os.access(folder, os.W_OK):
+        raise UsageError(f"{what} {path!r}: folder {folder!r} is not writable")
+
+
+def atomic_save(path: str, write) -> None:
+    """Write a file through a temporary file in the same folder, then rename it into place.
+
+    A failure while writing leaves any existing file at ``path`` untouched.
+
+    Parameters
+    ----------
+    path : str
+        Destination.
+    write : callable
+        ``write(tmp_path)`` produces the file at ``tmp_path``.
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    suffix = os.path.splitext(path)[1]
+    fd, tmp = tempfile.mkstemp(prefix=".flexarm-", suffix=suffix, dir=folder)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise

@@ -1,0 +1,46 @@
+"""``flexarm modes``: natural frequencies of an arm."""
+from ..arm import load_arm
+from ..model import FlexibleArmModel
+from .common import parse_angles, positive_int, print_json
+
+
+def add_parser(sub, arm_argument):
+    """Register the ``modes`` subcommand."""
+    p = sub.add_parser("modes", help="natural frequencies (rigid joint modes excluded)")
+    arm_argument(p)
+    p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
+                   help="elements per link (overrides the arm file)")
+    p.add_argument("--clamped", action="store_true",
+                   help="hold the joints fixed (clamped-free links) instead of free hubs")
+    p.add_argument("--at", type=parse_angles, metavar="ANGLES",
+                   help="joint angles of the configuration, e.g. 90deg or --at=-90deg (default 0)")
+    p.add_argument("--no-gravity", action="store_true",
+                   help="ignore gravity (linearize about the undeformed arm)")
+    p.add_argument("--count", type=positive_int("--count"), default=6, metavar="K",
+                   help="how many frequencies to print (default 6)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """Compute and print the natural frequencies."""
+    arm = load_arm(args.arm, elements=args.elements)
+    model = FlexibleArmModel(arm)
+    res = model.modal_analysis(clamped=args.clamped, angles=args.at,
+                               gravity=not args.no_gravity)
+    k = min(args.count, res.frequencies.size)
+    hz = res.frequencies_hz[:k]
+    if args.json:
+        print_json({"arm": arm.name, "elements": list(arm.n_elements),
+                    "clamped": bool(args.clamped),
+                    "angles_rad": [float(a) for a in res.q[model.joint_indices]],
+                    "gravity": bool(not args.no_gravity and arm.gravity > 0),
+                    "frequencies_hz": [float(f) for f in hz],
+                    "frequencies_rad_s": [float(f) for f in res.frequencies[:k]]})
+        return 0
+    kind = "clamped joints" if args.clamped else "free joints"
+    print(f"{arm.name}: {arm.n_links} link(s), elements {list(arm.n_elements)}, {kind}")
+    print(f"{'mode':>4}  {'Hz':>12}  {'rad/s':>12}")
+    for i, (f, w) in enumerate(zip(hz, res.frequencies[:k]), start=1):
+        print(f"{i:>4}  {f:12.5f}  {w:12.4f}")
+    return 0

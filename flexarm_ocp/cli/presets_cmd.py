@@ -1,0 +1,22 @@
+"""``flexarm presets``: list the built-in arms."""
+from ..presets import PRESET_DESCRIPTIONS, get_preset, preset_names
+from .common import print_json
+
+
+def add_parser(sub):
+    """Register the ``presets`` subcommand."""
+    p = sub.add_parser("presets", help="list the built-in arms")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    """List preset names with a one-line description (or their full data with --json)."""
+    if args.json:
+        print_json({name: {"description": PRESET_DESCRIPTIONS[name],
+                           "arm": get_preset(name).to_dict()} for name in preset_names()})
+    else:
+        width = max(len(n) for n in preset_names())
+        for name in preset_names():
+            print(f"{name:<{width}}  {PRESET_DESCRIPTIONS[name]}")
+    return 0

@@ -1,0 +1,332 @@
+"""The nonlinear finite-element model of a flexible arm: kinematics, energies, Lagrange's equations.
+
+Coordinates follow DESIGN §2: link by link, the joint angle θ_i then the free nodal coordinates of
+link i (w_2, w'_2, …, w_tip, w'_tip).  Link i's frame has absolute angle
+
+    α_i = Σ_{k≤i} θ_k + Σ_{k<i} w'_k(L_k),
+
+and its base sits at the deformed tip of link i-1.  A point at abscissa X of link i is at
+
+    r = r_Oi + R(α_i) [X ; w_i(X)].
+
+Because w_i(X) = N(X) w_i is linear in the nodal coordinates, every energy integral reduces to
+the precomputed link integrals of :mod:`flexarm_ocp.fem` (exact, no quadrature error):
+
+    T_i = ½ [ m |ṙ_O|² + 2 ṙ_O · R (α̇ S P + [0, a·ẇ]) + α̇² (J + wᵀ M w) + 2 α̇ b·ẇ + ẇᵀ M ẇ ],
+    P   = [ρL²/2, a·w] (first moments),  S = [[0, -1], [1, 0]],  J = ρL³/3,
+    V_g = g ( m r_O,y + [sin α, cos α] · P ),    V_e = ½ wᵀ K w.
+
+Lagrange's equations are then formed by automatic differentiation:
+M(q) = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇, and M q̈ + f = B τ.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .arm import Arm, load_arm
+from .errors import ModelInputError
+from .fastcall import FastFunction
+from .fem import link_matrices
+from . import modes as _modes
+
+_S = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def _rot(alpha):
+    """Planar rotation matrix R(α) as a CasADi SX 2x2."""
+    c, s = ca.cos(alpha), ca.sin(alpha)
+    return ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+
+
+class FlexibleArmModel:
+    """Fully nonlinear finite-element model of a planar flexible arm.
+
+    Parameters
+    ----------
+    arm : Arm or str
+        The arm description, or a preset name / TOML path passed to :func:`load_arm`.
+    elements : int or sequence of int, optional
+        Override the number of elements of every link (or of each link).
+
+    Attributes
+    ----------
+    arm : Arm
+        The description the model was built from.
+    q, dq : casadi.SX
+        Generalized coordinates and rates (column vectors, ordering of DESIGN §2).
+    x : casadi.SX
+        State [q; dq].
+    tau : casadi.SX
+        Joint torques.
+    kinetic_energy, gravity_energy, elastic_energy : casadi.SX
+        Energies as scalar expressions of q and dq.
+    mass_matrix : casadi.SX
+        M(q) = ∂²T/∂q̇².
+    bias : casadi.SX
+        f(q, q̇): Coriolis/centrifugal, gravity, elastic, damping and friction terms.
+    input_matrix : numpy.ndarray
+        B, shape (nq, n_joints): torque i acts on θ_i.
+    forward_dynamics : casadi.Function
+        (x, tau) -> xdot.  An MX function (M from SX, then a numeric sparse LDL solve, so no
+        symbolic inverse of M is formed): call it with numbers or ``casadi.MX`` symbols.
+    implicit_dynamics : casadi.Function
+        (x, a, tau) -> M a + f - B tau.
+    energies : casadi.Function
+        x -> (T, V_g, V_e).
+    tip : casadi.Function
+        x -> (tip position (2,), tip velocity (2,), tip elastic deflection, tip angle).
+    xdot : FastFunction
+        ``forward_dynamics`` evaluated on numpy arrays with about 1 µs of call overhead:
+        ``model.xdot(x, tau)`` returns ẋ as an ndarray.
+    """
+
+    def __init__(self, arm, elements=None):
+        if not isinstance(arm, Arm):
+            arm = load_arm(arm)
+        if elements is not None:
+            arm = arm.with_elements(elements)
+        self.arm = arm
+        self.links = [link_matrices(l.length, l.mass_per_length, l.EI, l.elements)
+                      for l in arm.links]
+        self._layout()
+        self._kinematics()
+        self._energies()
+        self._equations()
+        self._functions()
+        self._shape_cache = {}
+
+    # ------------------------------------------------------------------ layout
+    def _layout(self):
+        names, joint_idx, elastic = [], [], []
+        k = 0
+        for i, lm in enumerate(self.links, start=1):
+            joint_idx.append(k)
+            names.append(f"theta{i}")
+            k += 1
+            elastic.append(slice(k, k + lm.n_dof))
+            for node in range(2, lm.n_elements + 2):
+                names += [f"w{i}_{node}", f"wp{i}_{node}"]
+            k += lm.n_dof
+        self.nq = k
+        self.nx = 2 * k
+        self.n_joints = len(self.links)
+        self.joint_indices = np.array(joint_idx)
+        self.elastic_slices = elastic
+        self.coordinate_names = names
+        self.state_names = names + ["d" + n for n in names]
+        self.input_names = [f"tau{i}" for i in range(1, self.n_joints + 1)]
+        B = np.zeros((self.nq, self.n_joints))
+        B[self.joint_indices, np.arange(self.n_joints)] = 1.0
+        self.input_matrix = B
+
+    # -------------------------------------------------------------- kinematics
+    def _kinematics(self):
+        self.q = ca.SX.sym("q", self.nq)
+        self.dq = ca.SX.sym("dq", self.nq)
+        self.x = ca.vertcat(self.q, self.dq)
+        self.tau = ca.SX.sym("tau", self.n_joints)
+        q = self.q
+        r = ca.SX.zeros(2)
+        alpha = ca.SX(0)
+        prev_slope = ca.SX(0)
+        self._bases, self._angles = [], []
+        for i, lm in enumerate(self.links):
+            alpha = alpha + prev_slope + q[self.joint_indices[i]]
+            self._bases.append(r)
+            self._angles.append(alpha)
+            w = q[self.elastic_slices[i]]
+            r = r + ca.mtimes(_rot(alpha), ca.vertcat(lm.length, w[-2]))
+            prev_slope = w[-1]
+        self.tip_position = r
+        self.tip_angle = alpha + prev_slope
+        self.tip_deflection = q[self.elastic_slices[-1]][-2]
+        self.tip_velocity = ca.jtimes(r, q, self.dq)
+
+    # ---------------------------------------------------------------- energies
+    def _energies(self):
+        q, dq, g = self.q, self.dq, self.arm.gravity
+        T = ca.SX(0)
+        Vg = ca.SX(0)
+        Ve = ca.SX(0)
+        for i, (lm, link) in enumerate(zip(self.links, self.arm.links)):
+            w = q[self.elastic_slices[i]]
+            dw = dq[self.elastic_slices[i]]
+            rO, alpha = self._bases[i], self._angles[i]
+            drO = ca.jtimes(rO, q, dq) if i > 0 else ca.SX.zeros(2)
+            dalpha = ca.jtimes(alpha, q, dq)
+            R = _rot(alpha)
+            P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))
+            v_rel = dalpha * ca.mtimes(_S, P) + ca.vertcat(0, ca.dot(lm.a, dw))
+            T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(drO, ca.mtimes(R, v_rel))
+                        + dalpha**2 * (lm.second_moment + ca.bilin(lm.M, w, w))
+                        + 2 * dalpha * ca.dot(lm.b, dw) + ca.bilin(lm.M, dw, dw))
+            Vg += g * (lm.mass * rO[1] + ca.sin(alpha) * P[0] + ca.cos(alpha) * P[1])
+            Ve += 0.5 * ca.bilin(lm.K, w, w)
+            # hub (motor) at joint i: point mass at the base, rotor turning with the link frame
+            T += 0.5 * (link.hub_mass * ca.sumsqr(drO) + link.hub_inertia * dalpha**2)
+            Vg += g * link.hub_mass * rO[1]
+        pay = self.arm.payload
+        dtip_angle = ca.jtimes(self.tip_angle, q, dq)
+        T += 0.5 * (pay.mass * ca.sumsqr(self.tip_velocity) + pay.inertia * dtip_angle**2)
+        Vg += g * pay.mass * self.tip_position[1]
+        self.kinetic_energy = T
+        self.gravity_energy = Vg
+        self.elastic_energy = Ve
+
+    # --------------------------------------------------------------- equations
+    def _equations(self):
+        q, dq = self.q, self.dq
+        T = self.kinetic_energy
+        V = self.gravity_energy + self.elastic_energy
+        p = ca.gradient(T, dq)
+        self.mass_matrix = ca.jacobian(p, dq)
+        D = np.zeros((self.nq, self.nq))
+        for i, (lm, link) in enumerate(zip(self.links, self.arm.links)):
+            j = self.joint_indices[i]
+            D[j, j] = link.joint_friction
+            s = self.elastic_slices[i]
+            D[s, s] = link.damping * lm.K  # stiffness-proportional structural damping
+        self.damping_matrix = D
+        self.bias = (ca.jtimes(p, q, dq) - ca.gradient(T, q) + ca.gradient(V, q)
+                     + ca.mtimes(D, dq))
+
+    def _functions(self):
+        x, tau = self.x, self.tau
+        a = ca.SX.sym("a", self.nq)
+        B = ca.DM(self.input_matrix)
+        M, f = self.mass_matrix, self.bias
+        resid = ca.mtimes(M, a) + f - ca.mtimes(B, tau)
+        self.implicit_dynamics = ca.Function("implicit_dynamics", [x, a, tau], [resid],
+                                             ["x", "a", "tau"], ["residual"])
+        self.mass_and_rhs = ca.Function("mass_and_rhs", [x, tau],
+                                        [M, ca.mtimes(B, tau) - f],
+                                        ["x", "tau"], ["M", "rhs"])
+        # Forward dynamics: M is evaluated from SX, the linear solve is numeric (MX + sparse LDL),
+        # which avoids forming a symbolic inverse of M (DESIGN §6).
+        xm = ca.MX.sym("x", self.nx)
+        um = ca.MX.sym("tau", self.n_joints)
+        Mm, rhs = self.mass_and_rhs(xm, um)
+        acc = ca.solve(Mm, rhs, "ldl")  # M is symmetric positive definite
+        self.forward_dynamics = ca.Function("forward_dynamics", [xm, um],
+                                            [ca.vertcat(xm[self.nq:], acc)],
+                                            ["x", "tau"], ["xdot"])
+        self.energies = ca.Function("energies", [x],
+                                    [self.kinetic_energy, self.gravity_energy,
+                                     self.elastic_energy], ["x"], ["T", "Vg", "Ve"])
+        self.tip = ca.Function("tip", [x], [self.tip_position, self.tip_velocity,
+                                            self.tip_deflection, self.tip_angle],
+                               ["x"], ["position", "velocity", "deflection", "angle"])
+        self.xdot = FastFunction(self.forward_dynamics)
+        self.potential_gradient = ca.Function(
+            "potential_gradient", [self.q],
+            [ca.gradient(self.gravity_energy + self.elastic_energy, self.q)])
+
+    # ------------------------------------------------------------ conveniences
+    def state(self, q=None, dq=None):
+        """Build a state vector from coordinates and rates (zeros where omitted).
+
+        Parameters
+        ----------
+        q, dq : array_like, optional
+            Coordinates and rates, each of length ``nq``.
+
+        Returns
+        -------
+        ndarray, shape (nx,)
+        """
+        x = np.zeros(self.nx)
+        if q is not None:
+            x[:self.nq] = self._vector(q, self.nq, "q")
+        if dq is not None:
+            x[self.nq:] = self._vector(dq, self.nq, "dq")
+        return x
+
+    def angles_to_q(self, angles):
+        """Coordinates with the given joint angles and zero elastic deflection.
+
+        Parameters
+        ----------
+        angles : float or array_like
+            One joint angle per link (rad); a scalar is accepted for a single link.
+
+        Returns
+        -------
+        ndarray, shape (nq,)
+        """
+        q = np.zeros(self.nq)
+        q[self.joint_indices] = self._vector(angles, self.n_joints, "angles")
+        return q
+
+    @staticmethod
+    def _vector(v, n, what):
+        arr = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
+        if arr.size != n:
+            raise ModelInputError(f"{what} has {arr.size} values; the model needs {n}")
+        if not np.all(np.isfinite(arr)):
+            raise ModelInputError(f"{what} contains NaN or infinite values: {arr.tolist()}")
+        return arr
+
+    def deflected_shape(self, x, points=21):
+        """World-frame points along every link's deformed centre line.
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,) or (nq,)
+            State (or coordinates).
+        points : int, optional
+            Points per link, including both ends.
+
+        Returns
+        -------
+        list of ndarray, each (points, 2)
+            One array of (x, y) positions per link, base to tip.
+        """
+        x = np.asarray(x, dtype=float).ravel()
+        qv = x[:self.nq] if x.size in (self.nq, self.nx) else self._vector(x, self.nq, "x")
+        points = int(points)
+        if points < 2:
+            raise ModelInputError(f"points = {points}: must be an integer >= 2")
+        fn = self._shape_cache.get(points)
+        if fn is None:
+            outs = []
+            for i, lm in enumerate(self.links):
+                X = np.linspace(0.0, lm.length, points)
+                N, _ = lm.interpolation(X)
+                w = ca.mtimes(ca.DM(N), self.q[self.elastic_slices[i]])
+                R = _rot(self._angles[i])
+                pts = ca.repmat(self._bases[i].T, points, 1) + ca.mtimes(
+                    ca.horzcat(ca.DM(X), w), R.T)
+                outs.append(pts)
+            fn = ca.Function("deflected_shape", [self.q], outs)
+            self._shape_cache[points] = fn
+        res = fn(qv)
+        res = res if isinstance(res, (list, tuple)) else [res]
+        return [np.array(r) for r in res]
+
+    # ------------------------------------------------------------------ modes
+    def static_equilibrium(self, angles=None):
+        """Static equilibrium at given joint angles under gravity.
+
+        See :func:`flexarm_ocp.modes.static_equilibrium`.
+        """
+        return _modes.static_equilibrium(self, angles)
+
+    def natural_frequencies(self, clamped=False, angles=None, gravity=True):
+        """Natural frequencies (rad/s, ascending, rigid modes excluded).
+
+        See :func:`flexarm_ocp.modes.modal_analysis` for the parameters.
+        """
+        return _modes.modal_analysis(self, clamped=clamped, angles=angles,
+                                     gravity=gravity).frequencies
+
+    def modal_analysis(self, clamped=False, angles=None, gravity=True):
+        """Natural frequencies and mass-normalised mode shapes.
+
+        See :func:`flexarm_ocp.modes.modal_analysis`.
+        """
+        return _modes.modal_analysis(self, clamped=clamped, angles=angles, gravity=gravity)
+
+    def __repr__(self):
+        return (f"FlexibleArmModel({self.arm.name!r}, links={self.n_joints}, "
+                f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq})")

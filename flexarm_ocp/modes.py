@@ -1,0 +1,180 @@
+"""Static equilibrium under gravity and small-vibration modes about it.
+
+About an equilibrium q* (q̇ = 0, holding torque τ* constant) the linearized equations are
+
+    M(q*) δq̈ + K δq = 0,    K = ∂²V/∂q² (q*),
+
+because the velocity-dependent terms of f vanish with their first derivatives at q̇ = 0.  The
+natural frequencies solve the symmetric-definite generalized eigenproblem K φ = ω² M φ.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from .errors import FlexarmError
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """A static equilibrium of the arm.
+
+    Attributes
+    ----------
+    angles : ndarray (n_joints,)
+        Joint angles (rad).
+    q : ndarray (nq,)
+        Coordinates: the joint angles and the elastic coordinates that balance gravity.
+    x : ndarray (nx,)
+        State [q; 0].
+    tau : ndarray (n_joints,)
+        Holding torques (N m) that keep the joints at ``angles``.
+    """
+
+    angles: np.ndarray
+    q: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+
+
+@dataclass(frozen=True)
+class ModalResult:
+    """Natural frequencies and mode shapes about a configuration.
+
+    Attributes
+    ----------
+    frequencies : ndarray
+        Natural frequencies in rad/s, ascending, rigid (joint) modes excluded.  A negative value
+        -sqrt(|λ|) marks an unstable direction (λ < 0), e.g. a link balanced upright.
+    shapes : ndarray (nq, k)
+        Mode shapes over all coordinates, mass-normalised (Φᵀ M Φ = I); joint entries are zero
+        for clamped modes.
+    q : ndarray (nq,)
+        The configuration linearized about.
+    clamped : bool
+        Whether the joints were held fixed.
+    """
+
+    frequencies: np.ndarray
+    shapes: np.ndarray
+    q: np.ndarray
+    clamped: bool
+
+    @property
+    def frequencies_hz(self):
+        """Natural frequencies in Hz."""
+        return self.frequencies / (2 * np.pi)
+
+
+def _equilibrium_solver(model):
+    solver = getattr(model, "_equilibrium_rootfinder", None)
+    if solver is None:
+        elastic = np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
+        z = ca.SX.sym("z", elastic.size)
+        th = ca.SX.sym("theta", model.n_joints)
+        q = ca.SX.zeros(model.nq)
+        q[model.joint_indices] = th
+        q[elastic] = z
+        grad = model.potential_gradient(q)
+        G = ca.Function("elastic_balance", [z, th], [grad[elastic]])
+        solver = ca.rootfinder("static_equilibrium", "newton", G,
+                               {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
+        model._equilibrium_rootfinder = (solver, elastic)
+        return solver, elastic
+    return solver
+
+
+def static_equilibrium(model, angles=None):
+    """Static equilibrium at given joint angles under gravity.
+
+    Solves ∂V/∂w = 0 for the elastic coordinates w with the joint angles held (a CasADi Newton
+    rootfinder with the exact Jacobian), then reads the holding torques τ = ∂V/∂θ.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    angles : float or array_like, optional
+        Joint angles (rad), one per joint; zeros by default.
+
+    Returns
+    -------
+    Equilibrium
+    """
+    angles = np.zeros(model.n_joints) if angles is None else model._vector(
+        angles, model.n_joints, "angles")
+    solver, elastic = _equilibrium_solver(model)
+    z = np.array(solver(np.zeros(elastic.size), angles)).ravel()
+    q = model.angles_to_q(angles)
+    q[elastic] = z
+    grad = np.array(model.potential_gradient(q)).ravel()
+    scale = max(1.0, float(np.max(np.abs(grad[model.joint_indices]))))
+    if not np.all(np.isfinite(z)) or np.max(np.abs(grad[elastic]), initial=0.0) > 1e-8 * scale:
+        raise FlexarmError(f"no static equilibrium found at angles {angles.tolist()} rad: "
+                           "the elastic links cannot carry the gravity load there")
+    x = np.concatenate([q, np.zeros(model.nq)])
+    return Equilibrium(angles=angles, q=q, x=x, tau=grad[model.joint_indices].copy())
+
+
+def _hessians(model):
+    fn = getattr(model, "_hessian_function", None)
+    if fn is None:
+        V = model.gravity_energy + model.elastic_energy
+        M = ca.substitute(model.mass_matrix, model.dq, ca.DM.zeros(model.nq))
+        fn = ca.Function("modal_matrices", [model.q],
+                         [M, ca.hessian(V, model.q)[0], ca.hessian(model.elastic_energy,
+                                                                   model.q)[0]])
+        model._hessian_function = fn
+    return fn
+
+
+def modal_analysis(model, clamped=False, angles=None, gravity=True):
+    """Natural frequencies and mode shapes about a static configuration.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    clamped : bool, optional
+        Hold every joint fixed (clamped-free links) instead of leaving the joints free
+        (hub inertia only, no servo stiffness).  With free joints the ``n_joints`` joint
+        modes — at zero frequency without gravity, pendulum-like with it — are excluded.
+    angles : float or array_like, optional
+        Joint angles of the configuration (rad); zeros by default.
+    gravity : bool, optional
+        If True (default) linearize about the static equilibrium under gravity (sag and
+        gravity stiffness included).  If False, about the undeformed arm with elastic
+        stiffness only, as in classical beam theory.
+
+    Returns
+    -------
+    ModalResult
+    """
+    if gravity and model.arm.gravity > 0:
+        q = static_equilibrium(model, angles).q
+        use_gravity = True
+    else:
+        q = model.angles_to_q(np.zeros(model.n_joints) if angles is None else angles)
+        use_gravity = False
+    M, K_all, K_el = (np.array(m) for m in _hessians(model)(q))
+    K = K_all if use_gravity else K_el
+    K = 0.5 * (K + K.T)
+    M = 0.5 * (M + M.T)
+    if clamped:
+        idx = np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
+    else:
+        idx = np.arange(model.nq)
+    lam, vec = scipy.linalg.eigh(K[np.ix_(idx, idx)], M[np.ix_(idx, idx)])
+    if not clamped:
+        # the joint modes are the n_joints eigenvalues nearest zero
+        drop = np.argsort(np.abs(lam))[:model.n_joints]
+        keep = np.setdiff1d(np.arange(lam.size), drop)
+        lam, vec = lam[keep], vec[:, keep]
+    shapes = np.zeros((model.nq, lam.size))
+    shapes[idx, :] = vec  # eigh returns M-orthonormal vectors
+    freqs = np.sign(lam) * np.sqrt(np.abs(lam))
+    order = np.argsort(freqs)
+    return ModalResult(frequencies=freqs[order], shapes=shapes[:, order], q=q, clamped=clamped)

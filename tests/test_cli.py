@@ -1,0 +1,140 @@
+"""The `flexarm` command line: presets, modes, and the error convention for bad input."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flexarm_ocp.cli import main
+
+from references import CLAMPED_FREE_BETA_L, beam_omega
+
+GOOD_LINK = 'length = 1.0\nmass_per_length = 5.0\nEI = 100.0\nelements = 2\n'
+
+
+def run(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_presets_lists_every_preset(capsys):
+    code, out, err = run(["presets"], capsys)
+    assert code == 0 and err == ""
+    for name in ("paper", "two-link", "lab-rig"):
+        assert name in out
+    code, out, _ = run(["presets", "--json"], capsys)
+    data = json.loads(out)
+    assert data["paper"]["arm"]["links"][0]["EI"] == 100.0
+
+
+def test_modes_json_clamped_matches_beam_theory(capsys):
+    code, out, err = run(["modes", "paper", "--elements", "16", "--clamped", "--json",
+                          "--no-gravity"], capsys)
+    assert code == 0 and err == ""
+    data = json.loads(out)  # stdout holds exactly one JSON object
+    hz = np.array(data["frequencies_hz"])
+    assert np.all(np.diff(hz) > 0)
+    exact = beam_omega(CLAMPED_FREE_BETA_L[:3], 100.0, 5.0, 1.0) / (2 * np.pi)
+    np.testing.assert_allclose(hz[:3], exact, rtol=5e-5)
+    assert data["elements"] == [16]
+
+
+def test_modes_free_excludes_rigid_mode(capsys):
+    code, out, _ = run(["modes", "lab-rig", "--json"], capsys)
+    hz = json.loads(out)["frequencies_hz"]
+    assert code == 0 and hz[0] > 1.0  # no zero-frequency joint mode
+
+
+def test_modes_text_output(capsys):
+    code, out, _ = run(["modes", "two-link", "--count", "3"], capsys)
+    assert code == 0 and "two-link" in out and len(out.strip().splitlines()) == 5
+
+
+def test_console_script_runs_and_error_has_no_traceback(tmp_path):
+    ok = subprocess.run([sys.executable, "-m", "flexarm_ocp", "modes", "--json"],
+                        capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["frequencies_hz"]
+    bad = subprocess.run([sys.executable, "-m", "flexarm_ocp", "modes", "no-such-arm"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+
+
+# One case per validation rule of the arm description, through the CLI: each must exit 2 with
+# one stderr line that names the key and what is allowed.
+BAD_FILES = {
+    "negative length": (GOOD_LINK.replace("length = 1.0", "length = -1.0"),
+                        ["links[0].length = -1.0", "> 0"]),
+    "nan mass": (GOOD_LINK.replace("mass_per_length = 5.0", "mass_per_length = nan"),
+                 ["links[0].mass_per_length", "finite number > 0"]),
+    "zero EI": (GOOD_LINK.replace("EI = 100.0", "EI = 0.0"), ["links[0].EI = 0.0", "> 0"]),
+    "zero elements": (GOOD_LINK.replace("elements = 2", "elements = 0"),
+                      ["links[0].elements = 0", "integer >= 1"]),
+    "fractional elements": (GOOD_LINK.replace("elements = 2", "elements = 2.5"),
+                            ["links[0].elements = 2.5", "integer >= 1"]),
+    "negative hub inertia": (GOOD_LINK + "hub_inertia = -0.1\n",
+                             ["links[0].hub_inertia = -0.1", ">= 0"]),
+    "negative hub mass": (GOOD_LINK + "hub_mass = -1.0\n", ["links[0].hub_mass", ">= 0"]),
+    "negative damping": (GOOD_LINK + "damping = -0.01\n", ["links[0].damping", ">= 0"]),
+    "negative friction": (GOOD_LINK + "joint_friction = -1.0\n",
+                          ["links[0].joint_friction", ">= 0"]),
+    "zero torque limit": (GOOD_LINK + "torque_limit = 0.0\n", ["links[0].torque_limit", "> 0"]),
+    "E without I": (GOOD_LINK.replace("EI = 100.0", "E = 2e10"),
+                    ["links[0].E", "give either EI, or E and I together"]),
+    "EI with E and I": (GOOD_LINK + "E = 2e10\nI = 5e-9\n", ["EI, or E and I together"]),
+    "missing length": (GOOD_LINK.replace("length = 1.0\n", ""), ["missing key 'length'"]),
+    "unknown key": (GOOD_LINK + "lenght = 2.0\n", ["unknown key 'lenght'", "length"]),
+    "wrong type": (GOOD_LINK.replace("length = 1.0", 'length = "long"'),
+                   ["links[0].length", "not a str"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_arm_file_exits_2_with_one_line(case, tmp_path, capsys):
+    body, parts = BAD_FILES[case]
+    path = tmp_path / "arm.toml"
+    path.write_text("name = \"t\"\ngravity = 9.81\n[[links]]\n" + body)
+    code, out, err = run(["modes", str(path)], capsys)
+    assert code == 2 and out == ""
+    line = err.strip()
+    assert len(line.splitlines()) == 1, err
+    assert str(path) in line
+    for p in parts:
+        assert p in line, (p, line)
+
+
+@pytest.mark.parametrize("text,parts", [
+    ('name = "t"\n', ["links"]),                                       # no links
+    ('name = "t"\nlinks = []\n', ["links"]),                           # empty links
+    ('name = "t"\ngravity = -9.81\n[[links]]\n' + GOOD_LINK, ["gravity = -9.81", ">= 0"]),
+    ('name = "t"\n[[links]]\n' + GOOD_LINK + "[payload]\nmass = -1\n", ["payload.mass"]),
+    ('name = "t"\ncolour = "red"\n[[links]]\n' + GOOD_LINK, ["unknown key 'colour'"]),
+    ('name = \n', ["not valid TOML"]),
+])
+def test_bad_top_level_exits_2(text, parts, tmp_path, capsys):
+    path = tmp_path / "arm.toml"
+    path.write_text(text)
+    code, out, err = run(["modes", str(path)], capsys)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    for p in parts:
+        assert p in err, (p, err)
+
+
+@pytest.mark.parametrize("argv,part", [
+    (["modes", "--elements", "0"], "--elements"),
+    (["modes", "--elements", "two"], "--elements"),
+    (["modes", "--at", "ninety"], "angle"),
+    (["modes", "--at", "1,2"], "angles"),
+    (["modes", "nowhere.toml"], "neither a preset"),
+    (["frobnicate"], "invalid choice"),
+])
+def test_bad_arguments_exit_2_with_one_line(argv, part, capsys):
+    with pytest.raises(SystemExit) as info:
+        code = main(argv)
+        raise SystemExit(code)
+    _, err = capsys.readouterr()
+    assert info.value.code == 2
+    assert len(err.strip().splitlines()) == 1 and part in err, err
