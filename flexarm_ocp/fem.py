@@ -16,7 +16,7 @@ symbolic model (``model.py``) only forms quadratic forms with them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -118,14 +118,16 @@ def element_geometric(l):
 
 @dataclass(frozen=True)
 class LinkMatrices:
-    """Precomputed integrals of one clamped link, in its free coordinates w (length 2n).
+    """Precomputed integrals of one clamped link, in its coordinates w.
 
-    With X the abscissa along the undeformed link, w(X) = N(X) w the deflection, and rho the
-    mass per length:
+    The coordinates are the 2n free nodal values, or — after :meth:`with_basis` — amplitudes
+    η of a reduced basis Φ with nodal values ``basis @ η``.  With X the abscissa along the
+    undeformed link, w(X) = N(X) w the deflection, rho the mass per length and
+    G(X) = ∫₀ˣ N'ᵀ N' dξ (so the foreshortening is s(X) = ½ wᵀ G(X) w):
 
     Attributes
     ----------
-    length, rho, n_elements : float, float, int
+    length, rho, EI, n_elements : float, float, float, int
         Link data.
     mass : float
         rho L.
@@ -133,16 +135,25 @@ class LinkMatrices:
         rho ∫ X dX = rho L²/2.
     second_moment : float
         rho ∫ X² dX = rho L³/3 (rotary inertia of the undeformed link about its base).
-    a : ndarray (2n,)
+    a : ndarray (k,)
         rho ∫ N dX, so that rho ∫ w dX = a·w.
-    b : ndarray (2n,)
+    b : ndarray (k,)
         rho ∫ X N dX, so that rho ∫ X w dX = b·w.
-    M : ndarray (2n, 2n)
+    M : ndarray (k, k)
         rho ∫ Nᵀ N dX, the consistent mass matrix.
-    K : ndarray (2n, 2n)
+    K : ndarray (k, k)
         EI ∫ N''ᵀ N'' dX, the bending stiffness matrix.
-    G : ndarray (2n, 2n)
-        ∫ N'ᵀ N' dX, the geometric stiffness matrix (unit axial force).
+    G : ndarray (k, k)
+        G(L) = ∫ N'ᵀ N' dX: s(L) = ½ wᵀ G w is the foreshortening of the tip.
+    A0 : ndarray (k, k)
+        rho ∫ G(X) dX = rho ∫ (L - X) N'ᵀ N' dX, so rho ∫ s dX = ½ wᵀ A0 w.
+    A1 : ndarray (k, k)
+        rho ∫ X G(X) dX = rho ∫ (L² - X²)/2 N'ᵀ N' dX, so rho ∫ X s dX = ½ wᵀ A1 w; the
+        centrifugal-tension (Southwell) matrix.
+    basis : ndarray (2n, k)
+        Nodal values of each coordinate (identity for the full model).
+    tip_w, tip_slope : ndarray (k,)
+        w(L) = tip_w·w and w'(L) = tip_slope·w.
     """
 
     length: float
@@ -157,28 +168,45 @@ class LinkMatrices:
     M: np.ndarray
     K: np.ndarray
     G: np.ndarray
+    A0: np.ndarray
+    A1: np.ndarray
+    basis: np.ndarray
+    tip_w: np.ndarray
+    tip_slope: np.ndarray
 
     @property
     def n_dof(self) -> int:
-        """Number of free nodal coordinates, 2 n."""
-        return 2 * self.n_elements
+        """Number of coordinates of the link (2 n nodal values, or k modes)."""
+        return self.basis.shape[1]
 
-    def element_dofs(self, j):
-        """Indices into w of element j's four nodal coordinates (-1 for the clamped base node).
+    @property
+    def reduced(self) -> bool:
+        """True when the coordinates are amplitudes of a reduced basis."""
+        return self.basis.shape[1] != self.basis.shape[0] or not np.array_equal(
+            self.basis, np.eye(self.basis.shape[0]))
+
+    def with_basis(self, phi):
+        """The same link in coordinates η with nodal values ``phi @ η``.
 
         Parameters
         ----------
-        j : int
-            Element index, 0-based from the base.
+        phi : ndarray (k_current, k_new)
+            Basis, in the current coordinates.
 
         Returns
         -------
-        ndarray of int, shape (4,)
+        LinkMatrices
         """
-        return np.arange(2 * j - 2, 2 * j + 2)
+        phi = np.asarray(phi, dtype=float)
+
+        def q(A):
+            return phi.T @ A @ phi
+        return replace(self, a=phi.T @ self.a, b=phi.T @ self.b, M=q(self.M), K=q(self.K),
+                       G=q(self.G), A0=q(self.A0), A1=q(self.A1), basis=self.basis @ phi,
+                       tip_w=phi.T @ self.tip_w, tip_slope=phi.T @ self.tip_slope)
 
     def interpolation(self, X):
-        """Matrices mapping w to the deflection and slope at abscissae X.
+        """Matrices mapping the coordinates to the deflection and slope at abscissae X.
 
         Parameters
         ----------
@@ -187,21 +215,51 @@ class LinkMatrices:
 
         Returns
         -------
-        N, dN : ndarray, shape (len(X), 2n)
+        N, dN : ndarray, shape (len(X), k)
             w(X) = N @ w and w'(X) = dN @ w.
         """
         X = np.clip(np.atleast_1d(np.asarray(X, dtype=float)), 0.0, self.length)
         l = self.length / self.n_elements
         j = np.minimum((X / l).astype(int), self.n_elements - 1)
         phi, dphi, _ = shape_functions(X - j * l, l)
-        N = np.zeros((X.size, self.n_dof))
-        dN = np.zeros((X.size, self.n_dof))
+        nd = 2 * self.n_elements
+        N = np.zeros((X.size, nd))
+        dN = np.zeros((X.size, nd))
         for p in range(X.size):
-            dofs = self.element_dofs(j[p])
+            dofs = np.arange(2 * j[p] - 2, 2 * j[p] + 2)
             keep = dofs >= 0
             N[p, dofs[keep]] = phi[p, keep]
             dN[p, dofs[keep]] = dphi[p, keep]
-        return N, dN
+        return N @ self.basis, dN @ self.basis
+
+    def foreshortening(self, X):
+        """Matrices G(X) = ∫₀ˣ N'ᵀ N' dξ, so that s(X) = ½ wᵀ G(X) w.
+
+        Parameters
+        ----------
+        X : array_like
+            Abscissae along the undeformed link, in [0, L].
+
+        Returns
+        -------
+        ndarray, shape (len(X), k, k)
+        """
+        X = np.clip(np.atleast_1d(np.asarray(X, dtype=float)), 0.0, self.length)
+        nd = 2 * self.n_elements
+        l = self.length / self.n_elements
+        out = np.zeros((X.size, nd, nd))
+        for p, Xp in enumerate(X):
+            full = min(int(Xp / l), self.n_elements)
+            G = np.zeros((nd + 2, nd + 2))
+            for j in range(full):
+                G[2 * j:2 * j + 4, 2 * j:2 * j + 4] += element_geometric(l)
+            rest = Xp - full * l
+            if rest > 0 and full < self.n_elements:
+                xg, wg = _gauss(rest)
+                _, d, _ = shape_functions(xg, l)
+                G[2 * full:2 * full + 4, 2 * full:2 * full + 4] += (d * wg[:, None]).T @ d
+            out[p] = G[2:, 2:]
+        return np.einsum("ik,pij,jl->pkl", self.basis, out, self.basis)
 
 
 def link_matrices(length, rho, EI, n_elements):
@@ -227,24 +285,33 @@ def link_matrices(length, rho, EI, n_elements):
     nd = 2 * (n + 1)  # all nodal coordinates before clamping
     a = np.zeros(nd)
     b = np.zeros(nd)
-    M = np.zeros((nd, nd))
-    K = np.zeros((nd, nd))
-    G = np.zeros((nd, nd))
+    M, K, G, A0, A1 = (np.zeros((nd, nd)) for _ in range(5))
     xg, wg = _gauss(l)
-    phi, _, _ = shape_functions(xg, l)
+    phi, dphi, _ = shape_functions(xg, l)
     a_e = wg @ phi
     xphi_e = (wg * xg) @ phi
     Me, Ke, Ge = element_mass(l), element_stiffness(l), element_geometric(l)
     for j in range(n):
         s = slice(2 * j, 2 * j + 4)
+        X = j * l + xg
         a[s] += a_e
         b[s] += xphi_e + j * l * a_e  # ∫ (x0 + x) phi dx with x0 = j l
         M[s, s] += Me
         K[s, s] += Ke
         G[s, s] += Ge
+        # ∫₀ᴸ G(X) dX and ∫₀ᴸ X G(X) dX by swapping the order of integration
+        A0[s, s] += (dphi * (wg * (length - X))[:, None]).T @ dphi
+        A1[s, s] += (dphi * (wg * (length**2 - X**2) / 2)[:, None]).T @ dphi
     keep = slice(2, nd)  # clamp u_1 = u_2 = 0
+    k = nd - 2
+    tip_w = np.zeros(k)
+    tip_slope = np.zeros(k)
+    tip_w[-2] = 1.0
+    tip_slope[-1] = 1.0
     return LinkMatrices(length=float(length), rho=float(rho), EI=float(EI), n_elements=n,
                         mass=rho * length, first_moment=rho * length**2 / 2,
                         second_moment=rho * length**3 / 3,
                         a=rho * a[keep], b=rho * b[keep], M=rho * M[keep, keep],
-                        K=EI * K[keep, keep], G=G[keep, keep])
+                        K=EI * K[keep, keep], G=G[keep, keep], A0=rho * A0[keep, keep],
+                        A1=rho * A1[keep, keep], basis=np.eye(k), tip_w=tip_w,
+                        tip_slope=tip_slope)

@@ -16,6 +16,16 @@ the precomputed link integrals of :mod:`flexarm_ocp.fem` (exact, no quadrature e
     P   = [ρL²/2, a·w] (first moments),  S = [[0, -1], [1, 0]],  J = ρL³/3,
     V_g = g ( m r_O,y + [sin α, cos α] · P ),    V_e = ½ wᵀ K w.
 
+With geometric stiffening (DESIGN §3) the link is inextensible: a point foreshortens by
+s(X) = ½ ∫₀ˣ w'² dξ = ½ wᵀ G(X) w and sits at [X − s(X), w(X)].  Then P = [ρL²/2 − ½ wᵀA₀w,
+a·w], the base-velocity term gains [−wᵀA₀ẇ, 0], the rotary term J + wᵀMw becomes
+J − wᵀA₁w + wᵀMw, and the outboard links and the payload hang on the foreshortened tip
+[L − ½ wᵀGw, w(L)].  Inside each link's own integrals the foreshortening is kept to second
+order in the elastic coordinates (terms of third and fourth order, such as ∫ρṡ², are dropped);
+this is the consistent first-order theory of Kane, Ryan & Banerjee (J. Guidance 10(2), 1987)
+and gives the Southwell stiffening Ω²(A₁ − M) of a rotating link.  The positions passed
+outboard use the exact quadratic foreshortening.
+
 Lagrange's equations are then formed by automatic differentiation:
 M(q) = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇, and M q̈ + f = B τ.
 """
@@ -28,6 +38,7 @@ from .arm import Arm, load_arm
 from .errors import ModelInputError
 from .fastcall import FastFunction
 from .fem import link_matrices
+from .reduction import parse_modes, reduce_links
 from . import modes as _modes
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -46,6 +57,11 @@ class FlexibleArmModel:
     ----------
     arm : Arm or str
         The arm description, or a preset name / TOML path passed to :func:`load_arm`.
+    geometric_stiffening : bool, optional
+        Include the foreshortening of inextensible links (centrifugal stiffening).
+    modes : int or sequence of int, optional
+        Replace each link's nodal coordinates by its first k clamped modes
+        (see :mod:`flexarm_ocp.reduction`); one count for all links or one per link.
     elements : int or sequence of int, optional
         Override the number of elements of every link (or of each link).
 
@@ -81,14 +97,21 @@ class FlexibleArmModel:
         ``model.xdot(x, tau)`` returns ẋ as an ndarray.
     """
 
-    def __init__(self, arm, elements=None):
+    def __init__(self, arm, geometric_stiffening=False, modes=None, elements=None):
         if not isinstance(arm, Arm):
             arm = load_arm(arm)
         if elements is not None:
             arm = arm.with_elements(elements)
+        if not isinstance(geometric_stiffening, (bool, np.bool_)):
+            raise ModelInputError(f"geometric_stiffening = {geometric_stiffening!r}: "
+                                  "must be True or False")
         self.arm = arm
-        self.links = [link_matrices(l.length, l.mass_per_length, l.EI, l.elements)
-                      for l in arm.links]
+        self.geometric_stiffening = bool(geometric_stiffening)
+        full = [link_matrices(l.length, l.mass_per_length, l.EI, l.elements)
+                for l in arm.links]
+        self.full_links = full
+        self.modes = parse_modes(modes, len(full), [lm.n_dof for lm in full])
+        self.links = full if self.modes is None else reduce_links(arm, full, self.modes)
         self._layout()
         self._kinematics()
         self._energies()
@@ -105,8 +128,11 @@ class FlexibleArmModel:
             names.append(f"theta{i}")
             k += 1
             elastic.append(slice(k, k + lm.n_dof))
-            for node in range(2, lm.n_elements + 2):
-                names += [f"w{i}_{node}", f"wp{i}_{node}"]
+            if self.modes is None:
+                for node in range(2, lm.n_elements + 2):
+                    names += [f"w{i}_{node}", f"wp{i}_{node}"]
+            else:
+                names += [f"eta{i}_{j}" for j in range(1, lm.n_dof + 1)]
             k += lm.n_dof
         self.nq = k
         self.nx = 2 * k
@@ -136,11 +162,14 @@ class FlexibleArmModel:
             self._bases.append(r)
             self._angles.append(alpha)
             w = q[self.elastic_slices[i]]
-            r = r + ca.mtimes(_rot(alpha), ca.vertcat(lm.length, w[-2]))
-            prev_slope = w[-1]
+            along = lm.length
+            if self.geometric_stiffening:
+                along = along - 0.5 * ca.bilin(lm.G, w, w)  # foreshortened tip, s(L)
+            r = r + ca.mtimes(_rot(alpha), ca.vertcat(along, ca.dot(lm.tip_w, w)))
+            prev_slope = ca.dot(lm.tip_slope, w)
         self.tip_position = r
         self.tip_angle = alpha + prev_slope
-        self.tip_deflection = q[self.elastic_slices[-1]][-2]
+        self.tip_deflection = ca.dot(self.links[-1].tip_w, q[self.elastic_slices[-1]])
         self.tip_velocity = ca.jtimes(r, q, self.dq)
 
     # ---------------------------------------------------------------- energies
@@ -156,10 +185,16 @@ class FlexibleArmModel:
             drO = ca.jtimes(rO, q, dq) if i > 0 else ca.SX.zeros(2)
             dalpha = ca.jtimes(alpha, q, dq)
             R = _rot(alpha)
-            P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))
-            v_rel = dalpha * ca.mtimes(_S, P) + ca.vertcat(0, ca.dot(lm.a, dw))
+            P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))   # ∫ρ p dX
+            dP = ca.vertcat(0, ca.dot(lm.a, dw))                # ∫ρ ṗ dX
+            rotary = lm.second_moment + ca.bilin(lm.M, w, w)    # ∫ρ |p|² dX
+            if self.geometric_stiffening:
+                P[0] -= 0.5 * ca.bilin(lm.A0, w, w)             # −∫ρ s
+                dP[0] -= ca.bilin(lm.A0, w, dw)                 # −∫ρ ṡ
+                rotary -= ca.bilin(lm.A1, w, w)                 # −2∫ρ X s
+            v_rel = dalpha * ca.mtimes(_S, P) + dP
             T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(drO, ca.mtimes(R, v_rel))
-                        + dalpha**2 * (lm.second_moment + ca.bilin(lm.M, w, w))
+                        + dalpha**2 * rotary
                         + 2 * dalpha * ca.dot(lm.b, dw) + ca.bilin(lm.M, dw, dw))
             Vg += g * (lm.mass * rO[1] + ca.sin(alpha) * P[0] + ca.cos(alpha) * P[1])
             Ve += 0.5 * ca.bilin(lm.K, w, w)
@@ -293,10 +328,15 @@ class FlexibleArmModel:
             for i, lm in enumerate(self.links):
                 X = np.linspace(0.0, lm.length, points)
                 N, _ = lm.interpolation(X)
-                w = ca.mtimes(ca.DM(N), self.q[self.elastic_slices[i]])
+                wi = self.q[self.elastic_slices[i]]
+                w = ca.mtimes(ca.DM(N), wi)
+                along = ca.DM(X)
+                if self.geometric_stiffening:
+                    Gs = lm.foreshortening(X)
+                    along = along - 0.5 * ca.vertcat(*[ca.bilin(Gp, wi, wi) for Gp in Gs])
                 R = _rot(self._angles[i])
                 pts = ca.repmat(self._bases[i].T, points, 1) + ca.mtimes(
-                    ca.horzcat(ca.DM(X), w), R.T)
+                    ca.horzcat(along, w), R.T)
                 outs.append(pts)
             fn = ca.Function("deflected_shape", [self.q], outs)
             self._shape_cache[points] = fn
@@ -327,6 +367,16 @@ class FlexibleArmModel:
         """
         return _modes.modal_analysis(self, clamped=clamped, angles=angles, gravity=gravity)
 
+    def spinning_frequencies(self, rate, angles=None):
+        """Elastic frequencies while joint 1 spins at ``rate`` (rad/s).
+
+        See :func:`flexarm_ocp.modes.spinning_frequencies`.
+        """
+        return _modes.spinning_frequencies(self, rate, angles)
+
     def __repr__(self):
+        extra = ", geometric_stiffening=True" if self.geometric_stiffening else ""
+        if self.modes is not None:
+            extra += f", modes={self.modes}"
         return (f"FlexibleArmModel({self.arm.name!r}, links={self.n_joints}, "
-                f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq})")
+                f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq}{extra})")

@@ -178,3 +178,70 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
     freqs = np.sign(lam) * np.sqrt(np.abs(lam))
     order = np.argsort(freqs)
     return ModalResult(frequencies=freqs[order], shapes=shapes[:, order], q=q, clamped=clamped)
+
+
+def spinning_frequencies(model, rate, angles=None):
+    """Natural frequencies of the elastic motion while joint 1 spins at a constant rate.
+
+    Joint 1 turns at ``rate`` (prescribed, e.g. by a stiff servo); the other joints are locked
+    at ``angles``.  The relative equilibrium w* of the elastic coordinates solves
+    f_e(w*, q̇ = [Ω, 0, …]) = 0 (the elastic rows of M a + f with a = 0), and the frequencies
+    are those of M_ee δẅ + (∂f_e/∂ẇ) δẇ + (∂f_e/∂w) δw = 0.  Without geometric stiffening
+    the effective stiffness is K − Ω² M (centrifugal softening: ω² = ω₀² − Ω² for one link);
+    with it, K + Ω² (A₁ − M), the Southwell form ω² ≈ ω₀² + (K_s − 1) Ω² for bending in the
+    plane of rotation.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        A model of an arm without gravity (``arm.gravity == 0``).
+    rate : float
+        Spin rate Ω of joint 1 (rad/s).
+    angles : array_like, optional
+        Joint angles (the locked joints' angles matter; joint 1's does not).
+
+    Returns
+    -------
+    ndarray
+        Frequencies in rad/s, ascending by magnitude; an unstable (divergent) mode is reported
+        as −|λ| where λ is its real growth rate.
+    """
+    if model.arm.gravity != 0:
+        raise FlexarmError("spinning_frequencies needs an arm without gravity "
+                           "(use arm.replace(gravity=0.0))")
+    if not np.isfinite(rate):
+        raise FlexarmError(f"rate = {rate!r}: must be a finite number (rad/s)")
+    elastic = np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
+    ne = elastic.size
+    q0 = model.angles_to_q(np.zeros(model.n_joints) if angles is None else angles)
+    dq0 = np.zeros(model.nq)
+    dq0[model.joint_indices[0]] = rate
+    z = ca.SX.sym("z", ne)
+    dz = ca.SX.sym("dz", ne)
+    q = ca.SX(ca.DM(q0))
+    q[elastic] = z
+    dq = ca.SX(ca.DM(dq0))
+    dq[elastic] = dz
+    x = ca.vertcat(q, dq)
+    resid = model.implicit_dynamics(x, ca.DM.zeros(model.nq), ca.DM.zeros(model.n_joints))
+    fe = resid[elastic]
+    G = ca.Function("relative_equilibrium", [z], [ca.substitute(fe, dz, ca.DM.zeros(ne))])
+    solver = ca.rootfinder("spin_eq", "newton", G, {"abstol": 1e-12, "error_on_fail": False})
+    zs = np.array(solver(np.zeros(ne))).ravel()
+    lin = ca.Function("lin", [z, dz], [ca.jacobian(fe, z), ca.jacobian(fe, dz)])
+    K, C = (np.array(m) for m in lin(zs, np.zeros(ne)))
+    Mf = ca.Function("M", [model.q], [model.mass_matrix])
+    qs = q0.copy()
+    qs[elastic] = zs
+    M = np.array(Mf(qs))[np.ix_(elastic, elastic)]
+    A = np.block([[np.zeros((ne, ne)), np.eye(ne)],
+                  [-np.linalg.solve(M, K), -np.linalg.solve(M, C)]])
+    lam = np.linalg.eigvals(A)
+    out = []
+    for l in lam:
+        if l.imag > 1e-9 * max(1.0, abs(l)):
+            out.append(abs(l))
+        elif abs(l.imag) <= 1e-9 * max(1.0, abs(l)) and l.real > 1e-9:
+            out.append(-l.real)  # divergent direction
+    out = np.array(out)
+    return out[np.argsort(np.abs(out))]

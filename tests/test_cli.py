@@ -138,3 +138,20 @@ def test_bad_arguments_exit_2_with_one_line(argv, part, capsys):
     _, err = capsys.readouterr()
     assert info.value.code == 2
     assert len(err.strip().splitlines()) == 1 and part in err, err
+
+
+def test_modes_with_reduction_and_stiffening(capsys):
+    code, out, _ = run(["modes", "paper", "--elements", "8", "--modes", "2", "--clamped",
+                        "--no-gravity", "--json"], capsys)
+    red = json.loads(out)["frequencies_hz"]
+    code, out, _ = run(["modes", "paper", "--elements", "8", "--clamped", "--no-gravity",
+                        "--json"], capsys)
+    full = json.loads(out)["frequencies_hz"]
+    assert len(red) == 2
+    np.testing.assert_allclose(red, full[:2], rtol=1e-6)
+    # hanging under gravity, stiffening raises the first clamped frequency
+    code, out, _ = run(["modes", "paper", "--stiffening", "--clamped", "--at=-90deg", "--json"],
+                       capsys)
+    assert json.loads(out)["frequencies_hz"][0] > full[0] * 1.01
+    code, out, err = run(["modes", "--modes", "99"], capsys)
+    assert code == 2 and "at most 8" in err and len(err.strip().splitlines()) == 1

@@ -6,6 +6,7 @@ import pytest
 from flexarm_ocp import Arm, Link, Payload
 from flexarm_ocp.model import FlexibleArmModel
 
+from helpers import integrate as _integrate
 from references import paper_energies, rigid_two_link_accel
 
 SEED = dict(length=1.0, mass_per_length=5.0, EI=100.0)
@@ -110,16 +111,6 @@ def test_multilink_convention_joint_at_deformed_tip_relative_to_tangent():
     np.testing.assert_allclose(np.array(pos).ravel(), shape2[-1], atol=1e-14)
     assert float(ang) == pytest.approx(a2)
     assert float(defl) == 0.0
-
-
-def _integrate(model, x0, t_final, tau, n_out=11, tol=1e-12):
-    xm, um = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.n_joints)
-    dae = {"x": xm, "p": um, "ode": model.forward_dynamics(xm, um)}
-    grid = np.linspace(0, t_final, n_out)
-    F = ca.integrator("F", "cvodes", dae, 0.0, grid[1:],
-                      {"abstol": tol, "reltol": tol, "max_num_steps": 200000})
-    xs = np.array(F(x0=x0, p=tau)["xf"]).T
-    return grid, np.vstack([x0, xs])
 
 
 @pytest.mark.parametrize("arm", [seed_arm(2), two_link(2)], ids=["one-link", "two-link"])

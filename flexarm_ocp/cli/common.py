@@ -138,3 +138,26 @@ def atomic_save(path: str, write) -> None:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+
+
+def add_model_options(p):
+    """Options every model-building subcommand shares: --elements, --stiffening, --modes."""
+    p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
+                   help="elements per link (overrides the arm file)")
+    p.add_argument("--stiffening", action="store_true",
+                   help="include geometric (centrifugal) stiffening")
+    p.add_argument("--modes", type=positive_int("--modes"), metavar="K",
+                   help="modal reduction: keep K clamped modes per link")
+
+
+def build_model(args):
+    """Load the arm named on the command line and build its model from the shared options.
+
+    Returns
+    -------
+    (Arm, FlexibleArmModel)
+    """
+    from ..arm import load_arm
+    from ..model import FlexibleArmModel
+    arm = load_arm(args.arm, elements=args.elements)
+    return arm, FlexibleArmModel(arm, geometric_stiffening=args.stiffening, modes=args.modes)

@@ -1,15 +1,12 @@
 """``flexarm modes``: natural frequencies of an arm."""
-from ..arm import load_arm
-from ..model import FlexibleArmModel
-from .common import parse_angles, positive_int, print_json
+from .common import add_model_options, build_model, parse_angles, positive_int, print_json
 
 
 def add_parser(sub, arm_argument):
     """Register the ``modes`` subcommand."""
     p = sub.add_parser("modes", help="natural frequencies (rigid joint modes excluded)")
     arm_argument(p)
-    p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
-                   help="elements per link (overrides the arm file)")
+    add_model_options(p)
     p.add_argument("--clamped", action="store_true",
                    help="hold the joints fixed (clamped-free links) instead of free hubs")
     p.add_argument("--at", type=parse_angles, metavar="ANGLES",
@@ -24,8 +21,7 @@ def add_parser(sub, arm_argument):
 
 def run(args) -> int:
     """Compute and print the natural frequencies."""
-    arm = load_arm(args.arm, elements=args.elements)
-    model = FlexibleArmModel(arm)
+    arm, model = build_model(args)
     res = model.modal_analysis(clamped=args.clamped, angles=args.at,
                                gravity=not args.no_gravity)
     k = min(args.count, res.frequencies.size)
@@ -33,6 +29,7 @@ def run(args) -> int:
     if args.json:
         print_json({"arm": arm.name, "elements": list(arm.n_elements),
                     "clamped": bool(args.clamped),
+                    "geometric_stiffening": bool(args.stiffening), "modes": model.modes,
                     "angles_rad": [float(a) for a in res.q[model.joint_indices]],
                     "gravity": bool(not args.no_gravity and arm.gravity > 0),
                     "frequencies_hz": [float(f) for f in hz],

@@ -1,0 +1,112 @@
+"""Geometric (centrifugal) stiffening: nothing changes at rest, Southwell's law when spinning."""
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from flexarm_ocp import Arm, Link, Payload
+from flexarm_ocp.model import FlexibleArmModel
+
+from helpers import integrate, relative_energy_drift
+from references import CLAMPED_FREE_BETA_L
+
+L, RHO, EI = 1.0, 5.0, 100.0
+
+
+def cantilever(elements=8, gravity=0.0, **kw):
+    return Arm(links=(Link(length=L, mass_per_length=RHO, EI=EI, elements=elements, **kw),),
+               gravity=gravity)
+
+
+def southwell_in_plane(mode):
+    """K_s − 1 for bending in the plane of rotation, from the exact clamped-free mode shape.
+
+    Rayleigh quotient of the centrifugal tension N(X) = ρΩ²(L² − X²)/2 (Southwell 1921; see
+    e.g. Hodges & Rutkowski, AIAA J. 19(11), 1981): K_s = ∫ (L² − X²)/2 φ'² dX / ∫ φ² dX; the
+    in-plane centrifugal softening subtracts 1.
+    """
+    b = CLAMPED_FREE_BETA_L[mode] / L
+    sig = (np.cosh(b * L) + np.cos(b * L)) / (np.sinh(b * L) + np.sin(b * L))
+    phi = lambda X: np.cosh(b * X) - np.cos(b * X) - sig * (np.sinh(b * X) - np.sin(b * X))
+    dphi = lambda X: b * (np.sinh(b * X) + np.sin(b * X) - sig * (np.cosh(b * X) - np.cos(b * X)))
+    num = quad(lambda X: (L**2 - X**2) / 2 * dphi(X)**2, 0, L, epsabs=1e-13)[0]
+    den = quad(lambda X: phi(X)**2, 0, L, epsabs=1e-13)[0]
+    return num / den - 1
+
+
+def test_southwell_coefficient_reference_value():
+    # the classical first-mode Southwell coefficient of a uniform cantilever is 1.1933
+    assert southwell_in_plane(0) + 1 == pytest.approx(1.1933, abs=2e-4)
+
+
+def test_stiffening_changes_nothing_at_rest():
+    plain = FlexibleArmModel(cantilever(6, gravity=0.0))
+    stiff = FlexibleArmModel(cantilever(6, gravity=0.0), geometric_stiffening=True)
+    np.testing.assert_allclose(stiff.natural_frequencies(clamped=True),
+                               plain.natural_frequencies(clamped=True), rtol=1e-12)
+    np.testing.assert_allclose(stiff.natural_frequencies(), plain.natural_frequencies(),
+                               rtol=1e-12)
+    x = np.zeros(plain.nx)
+    x[0] = 0.4
+    np.testing.assert_allclose(np.array(stiff.energies(x), dtype=float),
+                               np.array(plain.energies(x), dtype=float), atol=1e-14)
+    # first-order identical: the Jacobian of the dynamics at rest is the same
+    np.testing.assert_allclose(stiff.xdot(x, [1.0]), plain.xdot(x, [1.0]), atol=1e-12)
+
+
+@pytest.mark.parametrize("ratio", [0.05, 0.1])
+def test_spinning_first_frequency_follows_southwell(ratio):
+    model = FlexibleArmModel(cantilever(16), geometric_stiffening=True)
+    w0 = model.spinning_frequencies(0.0)[:2]
+    omega = ratio * w0[0]
+    w = model.spinning_frequencies(omega)[:2]
+    coeff = (w**2 - w0**2) / omega**2
+    assert coeff[0] == pytest.approx(southwell_in_plane(0), rel=2e-3)
+    assert coeff[1] == pytest.approx(southwell_in_plane(1), rel=2e-3)
+
+
+def test_without_stiffening_spinning_only_softens_and_diverges():
+    model = FlexibleArmModel(cantilever(8))
+    w0 = model.spinning_frequencies(0.0)[0]
+    w = model.spinning_frequencies(0.5 * w0)[0]
+    assert w**2 == pytest.approx(w0**2 - (0.5 * w0)**2, rel=1e-9)
+    assert model.spinning_frequencies(1.5 * w0)[0] < 0  # divergent above the first frequency
+    stiff = FlexibleArmModel(cantilever(8), geometric_stiffening=True)
+    assert stiff.spinning_frequencies(1.5 * w0)[0] > w0
+
+
+def test_gravity_load_stiffens_hanging_and_softens_upright_link():
+    """With stiffening, gravity tension (hanging) raises and compression (upright) lowers the
+    clamped frequency; the plain floating-frame model cannot show this."""
+    model = FlexibleArmModel(cantilever(6, gravity=9.81), geometric_stiffening=True)
+    down = model.natural_frequencies(clamped=True, angles=-np.pi / 2)[0]
+    up = model.natural_frequencies(clamped=True, angles=np.pi / 2)[0]
+    free = model.natural_frequencies(clamped=True, gravity=False)[0]
+    assert up < free < down
+    # Rayleigh estimate with the tension ρ g (L − X): Δω² = g ∫ (L − X) φ'² / ∫ φ²
+    b = CLAMPED_FREE_BETA_L[0] / L
+    sig = (np.cosh(b) + np.cos(b)) / (np.sinh(b) + np.sin(b))
+    phi = lambda X: np.cosh(b * X) - np.cos(b * X) - sig * (np.sinh(b * X) - np.sin(b * X))
+    dphi = lambda X: b * (np.sinh(b * X) + np.sin(b * X) - sig * (np.cosh(b * X) - np.cos(b * X)))
+    k = quad(lambda X: (L - X) * dphi(X)**2, 0, L)[0] / quad(lambda X: phi(X)**2, 0, L)[0]
+    assert down**2 - free**2 == pytest.approx(9.81 * k, rel=1e-2)
+    assert free**2 - up**2 == pytest.approx(9.81 * k, rel=1e-2)
+
+
+@pytest.mark.parametrize("two_links", [False, True], ids=["one-link", "two-link"])
+def test_energy_conserved_with_stiffening(two_links):
+    if two_links:
+        arm = Arm(links=(Link(length=0.5, mass_per_length=0.2, EI=1.0, elements=2,
+                              hub_inertia=0.1),
+                         Link(length=0.5, mass_per_length=0.2, EI=1.0, elements=2,
+                              hub_inertia=0.1, hub_mass=1.0)),
+                  payload=Payload(mass=0.1, inertia=5e-4), gravity=9.81)
+    else:
+        arm = cantilever(3, gravity=9.81, hub_inertia=0.05)
+    model = FlexibleArmModel(arm, geometric_stiffening=True)
+    x0 = np.zeros(model.nx)
+    x0[model.joint_indices] = 0.3
+    x0[model.nq + model.joint_indices[0]] = 2.0  # spinning start: the stiffening terms act
+    _, xs = integrate(model, x0, 1.5 if two_links else 3.0, np.zeros(model.n_joints), n_out=31)
+    drift, E = relative_energy_drift(model, xs)
+    assert drift < 1e-8
+    assert np.max(np.abs(E[:, 2])) > 1e-6
