@@ -13,6 +13,11 @@ from .errors import ArmConfigError, FlexarmError, ModelInputError
 from .model import FlexibleArmModel
 from .modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
 from .presets import PRESET_DESCRIPTIONS, preset_names
+from .results import SimulationResult, read_trajectory_csv, write_trajectory_csv
+from .simulate import METHODS, simulate
+from .linear import OUTPUTS, equilibrium, linearize
+from .design import LQGResult, LQRResult, lqg, lqr, pd_controller
+from .controllers import SampledLQGController, StateFeedbackController, step_metrics
 
 __version__ = "0.1.0"
 
@@ -20,4 +25,7 @@ __all__ = [
     "Arm", "Link", "Payload", "load_arm", "preset_names", "PRESET_DESCRIPTIONS",
     "FlexibleArmModel", "Equilibrium", "ModalResult", "static_equilibrium", "modal_analysis",
     "FlexarmError", "ArmConfigError", "ModelInputError",
+    "simulate", "METHODS", "SimulationResult", "write_trajectory_csv", "read_trajectory_csv",
+    "equilibrium", "linearize", "OUTPUTS", "lqr", "lqg", "pd_controller", "LQRResult",
+    "LQGResult", "StateFeedbackController", "SampledLQGController", "step_metrics",
 ]

@@ -1,0 +1,134 @@
+"""Forward-simulation speed and accuracy: fa.simulate against scipy's solve_ivp.
+
+Case (issue: forward simulation): the seed arm ``paper`` with 8 elements, released from rest,
+horizontal and undeformed (x0 = 0, as in the paper), under gravity, undamped and unforced, for
+10 s at rtol 1e-8.  Target: under 0.5 s of wall time with the default integrator.
+
+Rows: fa.simulate with its default (CVODES BDF) and the other methods, and scipy's solve_ivp
+(BDF and Radau with the exact CasADi Jacobian, LSODA) on the same CasADi functions
+(``model.xdot`` and the Jacobian simulate uses).  Accuracy: relative energy drift and the largest
+error of the joint angle and of the tip deflection against a CVODES Adams reference at
+rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
+extrapolated linearly (marked ``extrapolated``).  One extra row runs the default integrator from
+simulate's default start (static equilibrium, joint released), which excites every mode.
+
+Run: ``python benchmarks/bench_simulate.py [--quick] [--cap S]`` (quick: 1 s of motion).
+"""
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import flexarm_ocp as fa
+from flexarm_ocp.fastcall import FastFunction
+from flexarm_ocp.simulate import _forward_acceleration, simulate
+from _common import report
+
+
+class _Stop(Exception):
+    pass
+
+
+def scipy_run(model, T, grid, method, cap, rtol=1e-8, atol=1e-10):
+    """solve_ivp on model.xdot and the exact Jacobian; stops after ``cap`` s of wall time."""
+    xm = ca.MX.sym("x", model.nx)
+    u = np.zeros(model.n_joints)
+    xdot = ca.vertcat(xm[model.nq:], _forward_acceleration(model)(ca.vertcat(xm, ca.DM(u))))
+    jac = FastFunction(ca.Function("xdot_jacobian", [xm], [ca.jacobian(xdot, xm)]))
+    f = model.xdot
+    t0 = time.perf_counter()
+    reached = [0.0]
+
+    def rhs(t, x):
+        if time.perf_counter() - t0 > cap:
+            raise _Stop
+        reached[0] = t
+        return f(x, u)
+
+    kw = {} if method == "LSODA" else {"jac": lambda t, x: jac(x)}
+    try:
+        sol = solve_ivp(rhs, (0.0, T), np.zeros(model.nx), method=method, t_eval=grid,
+                        rtol=rtol, atol=atol, **kw)
+        wall = time.perf_counter() - t0
+        return {"x": sol.y.T, "wall": wall, "finished": bool(sol.success),
+                "note": f"nfev {sol.nfev}, njev {sol.njev}"}
+    except _Stop:
+        wall = time.perf_counter() - t0
+        return {"x": None, "wall": float(cap * T / max(reached[0], 1e-9)), "finished": False,
+                "note": f"stopped at t = {reached[0]:.3g} s after {cap:g} s; extrapolated"}
+
+
+def accuracy(model, x, ref, n):
+    """Largest joint-angle error (rad) and tip-deflection error (m) over the first n samples."""
+    if x is None:
+        return None, None
+    j, tip = model.joint_indices[0], model.nq - 2
+    return (float(np.max(np.abs(x[:n, j] - ref[:n, j]))),
+            float(np.max(np.abs(x[:n, tip] - ref[:n, tip]))))
+
+
+def main(quick=False, cap=60.0):
+    T = 1.0 if quick else 10.0
+    model = fa.FlexibleArmModel("paper", elements=8)
+    x0 = np.zeros(model.nq)
+    t0 = time.perf_counter()
+    ref = simulate(model, T, x0=x0, method="adams", rtol=1e-11, atol=1e-13)
+    print(f"reference (CVODES Adams, rtol 1e-11): {time.perf_counter() - t0:.1f} s, "
+          f"{ref.steps} steps, energy drift {ref.energy_drift():.2e}")
+    grid = ref.t
+    rows = []
+    runs = [("fa.simulate", "cvodes (default, BDF)", {}), ("fa.simulate", "adams", {}),
+            ("fa.simulate", "idas", {}),
+            ("fa.simulate", "rosenbrock fixed 1 ms", {"method": "rosenbrock",
+                                                      "step_size": 1e-3}),
+            ("fa.simulate", "rosenbrock fixed 0.25 ms", {"method": "rosenbrock",
+                                                         "step_size": 2.5e-4})]
+    for tool, label, kw in runs:
+        kw = dict({"method": label.split()[0]} if not kw else kw)
+        simulate(model, 0.01, x0=x0, **kw)  # build and cache the integrator once
+        c0 = time.process_time()
+        res = simulate(model, T, x0=x0, **kw)
+        cpu = time.process_time() - c0
+        e_th, e_w = accuracy(model, res.x, ref.x, res.t.size)
+        rows.append({"tool": tool, "method": label, "wall_s": res.wall_time, "cpu_s": cpu,
+                     "steps": res.steps, "energy_drift": res.energy_drift(),
+                     "err_theta_rad": e_th, "err_tip_m": e_w, "finished": res.success,
+                     "note": "" if res.success else res.message})
+        print(rows[-1])
+    for method in ("BDF", "Radau", "LSODA"):
+        c0 = time.process_time()
+        out = scipy_run(model, T, grid, method, cap)
+        cpu = time.process_time() - c0
+        drift = None
+        if out["x"] is not None:
+            E = np.array(model.energies.map(grid.size)(out["x"].T)).reshape(3, -1)
+            tot = E.sum(axis=0)
+            drift = float(np.max(np.abs(tot - tot[0])) / max(E[0].max(), abs(tot[0])))
+        e_th, e_w = accuracy(model, out["x"], ref.x, grid.size)
+        rows.append({"tool": "scipy solve_ivp", "method": method + (
+            " + CasADi Jacobian" if method != "LSODA" else ""), "wall_s": out["wall"],
+            "cpu_s": cpu, "steps": None, "energy_drift": drift, "err_theta_rad": e_th,
+            "err_tip_m": e_w, "finished": out["finished"], "note": out["note"]})
+        print(rows[-1])
+    c0 = time.process_time()
+    res = simulate(model, T)  # default start: static equilibrium, joint released
+    rows.append({"tool": "fa.simulate", "method": "cvodes, x0 = default equilibrium",
+                 "wall_s": res.wall_time, "cpu_s": time.process_time() - c0,
+                 "steps": res.steps, "energy_drift": res.energy_drift(), "err_theta_rad": None,
+                 "err_tip_m": None, "finished": res.success, "note": "every FE mode excited"})
+    print(rows[-1])
+    default = rows[0]
+    target = {"what": f"paper arm, 8 elements, {T:g} s under gravity, rtol 1e-8, default "
+                      "integrator (wall time)", "target": "< 0.5 s",
+              "measured": f"{default['wall_s']:.2f} s ({default['steps']} steps)",
+              "met": bool(default["wall_s"] < 0.5 and T == 10.0)}
+    return report("simulate", rows, ["tool", "method", "wall_s", "cpu_s", "steps",
+                                     "energy_drift", "err_theta_rad", "err_tip_m", "finished",
+                                     "note"], [target])
+
+
+if __name__ == "__main__":
+    cap = float(sys.argv[sys.argv.index("--cap") + 1]) if "--cap" in sys.argv else 60.0
+    main(quick="--quick" in sys.argv, cap=cap)

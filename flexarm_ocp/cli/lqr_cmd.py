@@ -1,0 +1,186 @@
+"""``flexarm lqr``: LQR design about a static equilibrium, optionally checked in simulation."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .common import (UsageError, add_model_options, build_model, parse_angle, parse_angles,
+                     positive_float, print_json)
+
+
+def _control_period(text):
+    """``--control-period``: seconds > 0, or ``continuous``."""
+    if text.strip().lower() in ("continuous", "none", "0"):
+        return None
+    return positive_float("--control-period")(text)
+
+
+def _numbers(name):
+    def convert(text):
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise UsageError(f"{name} {text!r} is not allowed: give numbers > 0, "
+                             "comma-separated (one, or one per joint)") from None
+        if not values or any(not math.isfinite(v) or v <= 0 for v in values):
+            raise UsageError(f"{name} {text!r} is not allowed: every value must be a finite "
+                             "number > 0")
+        return values
+    return convert
+
+
+def _weights(text):
+    """``--q-weights NAME=VALUE,...`` -> dict."""
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        try:
+            v = float(value)
+        except ValueError:
+            v = float("nan")
+        if not sep or not name.strip() or not math.isfinite(v) or v < 0:
+            raise UsageError(f"--q-weights {text!r} is not allowed: give STATE=WEIGHT pairs "
+                             "with weights >= 0, comma-separated, e.g. theta1=1e4,dtheta1=10")
+        out[name.strip()] = v
+    return out
+
+
+def add_parser(sub, arm_argument):
+    """Register the ``lqr`` subcommand."""
+    p = sub.add_parser("lqr", help="LQR design about a static equilibrium (gain, poles, "
+                       "optional nonlinear check against a PD baseline)")
+    arm_argument(p)
+    add_model_options(p)
+    p.add_argument("--at", type=parse_angles, metavar="ANGLES",
+                   help="joint angles of the equilibrium, e.g. 30deg (default 0)")
+    p.add_argument("--angle-tolerance", type=parse_angle, metavar="ANGLE",
+                   help="Bryson tolerance of the joint angles (default 2deg)")
+    p.add_argument("--tip-tolerance", type=positive_float("--tip-tolerance"), metavar="M",
+                   help="Bryson tolerance of the elastic tip deflection in m "
+                   "(default 0.7%% of the arm length)")
+    p.add_argument("--q-weights", type=_weights, metavar="STATE=W,...",
+                   help="set diagonal entries of Q by state name, e.g. theta1=1e4,dtheta1=10 "
+                   "(the other entries keep the Bryson defaults)")
+    p.add_argument("--r", type=_numbers("--r"), metavar="R",
+                   help="diagonal of R: one value, or one per joint "
+                   "(default 1/torque_limit^2)")
+    p.add_argument("--control-period", type=_control_period, default=1e-3, metavar="S",
+                   help="sampling period of the digital regulator in s (default 0.001), "
+                   "or 'continuous'")
+    p.add_argument("--simulate", type=positive_float("--simulate"), metavar="S",
+                   help="run the nonlinear closed loop for S seconds from an offset and "
+                   "compare with the rigid-arm PD baseline")
+    p.add_argument("--offset", type=parse_angle, default=math.radians(10), metavar="ANGLE",
+                   help="initial offset of every joint for --simulate (default 10deg)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
+
+
+def _q_matrix(model, eq, args):
+    from ..design import bryson_weights, default_tolerances
+    d = default_tolerances(model, args.tip_tolerance)
+    at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
+    if at <= 0:
+        raise UsageError(f"--angle-tolerance {math.degrees(at):g}deg is not allowed: "
+                         "must be > 0")
+    Q, R = bryson_weights(model, eq.x, eq.tau, at, None, d["tip_tolerance"],
+                          d["energy_tolerance"])
+    for name, w in (args.q_weights or {}).items():
+        if name not in model.state_names:
+            shown = ", ".join(model.state_names[:6])
+            raise UsageError(f"--q-weights: unknown state {name!r}; states are {shown}, …, "
+                             f"{model.state_names[-1]}")
+        i = model.state_names.index(name)
+        Q[i, i] = w
+    if args.r is not None:
+        r = args.r
+        if len(r) == 1:
+            r = r * model.n_joints
+        if len(r) != model.n_joints:
+            raise UsageError(f"--r has {len(r)} values: give one, or one per joint "
+                             f"({model.n_joints})")
+        R = np.diag(r)
+    return Q, R
+
+
+def _settling(metrics):
+    ts = metrics["settling_time_s"]
+    return "not settled" if ts is None else f"{ts:.3f} s"
+
+
+def run(args) -> int:
+    """Design the regulator, print gain and poles, optionally simulate."""
+    from ..design import lqr, pd_controller, step_metrics
+    from ..linear import equilibrium, pole_table
+    arm, model = build_model(args)
+    eq = equilibrium(model, args.at)
+    Q, R = _q_matrix(model, eq, args)
+    res = lqr(model, eq, Q=Q, R=R, control_period=args.control_period)
+    poles = res.closed_loop_poles
+    wn, zeta = pole_table(poles)
+    out = {"arm": arm.name, "elements": list(arm.n_elements), "modes": model.modes,
+           "angles_rad": [float(a) for a in eq.angles],
+           "holding_torque_Nm": [float(t) for t in eq.tau],
+           "control_period_s": args.control_period,
+           "inputs": list(model.input_names), "states": list(model.state_names),
+           "gain": [[float(v) for v in row] for row in res.gain],
+           "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
+           "natural_frequency_rad_s": [float(w) for w in wn],
+           "damping_ratio": [float(z) for z in zeta]}
+    ok = True
+    if args.simulate is not None:
+        from ..simulate import simulate
+        x0 = equilibrium(model, eq.angles + args.offset).x
+        pd = pd_controller(model, eq)
+        runs = {}
+        for key, ctrl, period in (("lqr", res.controller, args.control_period),
+                                  ("pd", pd, None)):
+            sim = simulate(model, args.simulate, x0=x0, controller=ctrl,
+                           control_period=period, output_dt=min(2e-3, args.simulate / 200))
+            runs[key] = (step_metrics(sim, model, eq), sim)
+            ok = ok and sim.success
+        m_lqr, sim_lqr = runs["lqr"]
+        m_pd, sim_pd = runs["pd"]
+        out.update({"simulate_s": args.simulate, "offset_rad": float(args.offset),
+                    "success": bool(sim_lqr.success),
+                    "settling_time_s": m_lqr["settling_time_s"],
+                    "peak_tip_deflection_m": m_lqr["peak_tip_deflection_m"],
+                    "pd": {"bandwidth_rad_s": [float(w) for w in pd.bandwidth],
+                           "kp": [float(v) for v in pd.kp], "kd": [float(v) for v in pd.kd],
+                           "success": bool(sim_pd.success),
+                           "settling_time_s": m_pd["settling_time_s"],
+                           "peak_tip_deflection_m": m_pd["peak_tip_deflection_m"]}})
+        if not ok:
+            out["message"] = "; ".join(f"{k}: {s.message}" for k, (_, s) in runs.items()
+                                       if not s.success)
+    if args.json:
+        print_json(out)
+        return 0 if ok else 1
+    kind = ("continuous" if args.control_period is None
+            else f"digital, T = {args.control_period:g} s")
+    angles = ", ".join(f"{math.degrees(a):.4g}deg" for a in eq.angles)
+    print(f"{arm.name}: LQR ({kind}) about the equilibrium at {angles}, holding torque "
+          + ", ".join(f"{t:.4g} N m" for t in eq.tau))
+    print("gain K (u = tau* - K (x - x*)):")
+    width = max(len(n) for n in model.state_names)
+    print(" " * (width + 2) + "".join(f"{n:>14}" for n in model.input_names))
+    for j, name in enumerate(model.state_names):
+        print(f"  {name:<{width}}" + "".join(f"{res.gain[i, j]:14.5g}"
+                                           for i in range(model.n_joints)))
+    print("closed-loop poles:")
+    print(f"  {'real':>12}  {'imag':>12}  {'wn rad/s':>11}  {'Hz':>9}  {'zeta':>7}")
+    for p, w, z in zip(poles, wn, zeta):
+        if p.imag < 0:
+            continue  # print each conjugate pair once
+        print(f"  {p.real:12.5g}  {p.imag:12.5g}  {w:11.5g}  {w / (2 * np.pi):9.4g}  "
+              f"{z:7.4f}")
+    if args.simulate is not None:
+        print(f"nonlinear closed loop from a {math.degrees(args.offset):g}deg offset, "
+              f"{args.simulate:g} s (settling: 2 % band on joint angles and tip position):")
+        for key, label in (("lqr", "LQR"), ("pd", "PD (rigid-arm, continuous)")):
+            m, s = runs[key]
+            status = "" if s.success else f"  [failed: {s.message}]"
+            print(f"  {label:<27} settling {_settling(m):>12}   peak tip deflection "
+                  f"{m['peak_tip_deflection_m'] * 1e3:9.4f} mm{status}")
+    return 0 if ok else 1

@@ -1,0 +1,513 @@
+"""LQR, LQG and PD design about a static equilibrium, on the exact linearization.
+
+* :func:`lqr`: Bryson-rule weights (:func:`bryson_weights`), continuous (python-control
+  ``lqr``) or sampled design (``c2d`` + ``dlqr``), with a saturated state-feedback controller.
+* :func:`lqg`: a discrete Kalman filter (``dlqe``) on chosen measurements plus the LQR gain,
+  as a digital output-feedback controller.
+* :func:`pd_controller`: the joint PD baseline tuned on the rigid arm.
+
+The Riccati equations are solved in scaled modal coordinates
+(:func:`flexarm_ocp.linear.modal_basis`): in the raw coordinates the undamped finite-element
+modes make them too badly conditioned for the Schur solvers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import control as ct
+import numpy as np
+
+from .controllers import SampledLQGController, StateFeedbackController, step_metrics
+from .errors import ModelInputError
+from .linear import (DEFAULT_GAUGE_OFFSET, DEFAULT_NOISE, OUTPUTS, _as_vector, _cache,
+                     _mass_at_rest, _sorted_poles, linearize, modal_basis, operating_point,
+                     output_function, pole_table, rigid_joint_inertia)
+
+__all__ = ["lqr", "lqg", "pd_controller", "bryson_weights", "default_tolerances",
+           "link_tip_rows", "LQRResult", "LQGResult", "step_metrics"]
+
+
+def _limits(model):
+    return np.array([np.inf if t is None else float(t) for t in model.arm.torque_limits])
+
+
+def _energy_hessian(model, x):
+    """H with δxᵀ H δx / 2 = strain energy ½ δwᵀ K_e δw + kinetic energy of the elastic rates
+    relative to the link frames ½ δẇᵀ M_ee δẇ: the vibration energy (PSD; the rigid joint
+    motion is not penalised)."""
+    c = _cache(model)
+    if "energy" not in c:
+        Ke = ca.hessian(model.elastic_energy, model.q)[0]
+        c["energy"] = ca.Function("energy_hessian", [model.q], [Ke, _mass_at_rest(model)])
+    Ke, M = (np.array(v) for v in c["energy"](x[:model.nq]))
+    e = np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
+    H = np.zeros((model.nx, model.nx))
+    H[:model.nq, :model.nq] = 0.5 * (Ke + Ke.T)
+    H[np.ix_(model.nq + e, model.nq + e)] = 0.5 * (M + M.T)[np.ix_(e, e)]
+    return H
+
+
+def _lqr_solve(A, B, Q, R, T, period):
+    """LQR gain, Riccati solution and closed-loop poles, solved in modal coordinates x = T z."""
+    Ti = np.linalg.inv(T)
+    Az, Bz = Ti @ A @ T, Ti @ B
+    Qz = T.T @ Q @ T
+    Qz = 0.5 * (Qz + Qz.T)
+    if period is None:
+        Kz, Sz, E = ct.lqr(Az, Bz, Qz, R)
+    else:
+        # the ZOH discretization is invariant under the transform: c2d(T⁻¹AT) = T⁻¹ c2d(A) T
+        sysd = ct.c2d(ct.ss(Az, Bz, np.eye(A.shape[0]), 0), period)
+        Kz, Sz, Ez = ct.dlqr(sysd.A, sysd.B, Qz * period, R * period)  # Σ(·)T ≈ ∫(·)dt
+        E = np.log(np.asarray(Ez, dtype=complex)) / period
+    K = np.asarray(Kz) @ Ti
+    S = Ti.T @ np.asarray(Sz) @ Ti
+    return K, 0.5 * (S + S.T), E
+
+
+def link_tip_rows(model):
+    """Rows mapping the state to each link's elastic tip deflection.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        Full or reduced model.
+
+    Returns
+    -------
+    ndarray (n_links, nx)
+        Row i gives w_i(L_i) = tip_w · w_i (for one link: the ``tip_deflection`` output).
+    """
+    C = np.zeros((model.n_joints, model.nx))
+    for i, (lm, sl) in enumerate(zip(model.links, model.elastic_slices)):
+        C[i, sl] = lm.tip_w
+    return C
+
+
+def default_tolerances(model, tip_tolerance=None):
+    """Bryson tolerances used by :func:`lqr` when none are given.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    tip_tolerance : float, optional
+        A tip tolerance to use instead of the default (the energy tolerance follows it).
+
+    Returns
+    -------
+    dict
+        ``angle_tolerance`` 2° (rad); no ``rate_tolerance``; ``tip_tolerance`` 0.7 % of the
+        arm's total length (m); ``energy_tolerance`` 0.3 × the strain energy of the last link
+        bent statically to that tip deflection, 0.3 · ½ (3 EI/L³) tol² (J).  The energy term
+        damps every mode (and keeps them all in the cost, so the Riccati equations of the
+        undamped FE modes are well posed).  These values were chosen on the presets so that
+        the regulator settles a 10° offset faster than the rigid-arm PD baseline of
+        :func:`pd_controller` while deflecting the tip less (paper and lab-rig arms; see the
+        tests).
+    """
+    last = model.arm.links[-1]
+    tip = 7e-3 * sum(l.length for l in model.arm.links) if tip_tolerance is None \
+        else float(tip_tolerance)
+    return {"angle_tolerance": float(np.deg2rad(2.0)), "rate_tolerance": None,
+            "tip_tolerance": tip,
+            "energy_tolerance": 0.3 * 0.5 * 3 * last.EI / last.length**3 * tip**2}
+
+
+def bryson_weights(model, x_eq, tau_eq, angle_tolerance, rate_tolerance=None,
+                   tip_tolerance=None, energy_tolerance=None, torque_scale=None):
+    """Bryson-rule LQR weights: each term is (quantity / acceptable size)².
+
+    Q = Σ_i e_θiᵀ e_θi / tol_θ² + Σ_i e_θ̇iᵀ e_θ̇i / tol_θ̇² + Σ_i c_iᵀ c_i / tol_tip²
+        + H / (2 E_tol),       R = diag(1 / τ_max²),
+
+    with c_i the row giving link i's elastic tip deflection (for one link: the
+    ``tip_deflection`` output) and H = blockdiag(K_e, M_ee) the Hessian of the strain energy
+    and of the kinetic energy of the elastic rates, so δxᵀ H δx / 2 is the vibration energy.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    x_eq : ndarray (nx,)
+        Operating state.
+    tau_eq : ndarray (n_joints,)
+        Holding torque (for joints without a torque limit).
+    angle_tolerance : float
+        Acceptable joint-angle error (rad).
+    rate_tolerance : float, optional
+        Acceptable joint rate (rad/s); None: no rate term.
+    tip_tolerance : float, optional
+        Acceptable elastic tip deflection of each link (m); None: no tip term.
+    energy_tolerance : float, optional
+        Acceptable vibration energy (J); None: no energy term.
+    torque_scale : array_like, optional
+        τ_max per joint; default the torque limits, or for a joint without one its holding
+        torque magnitude if above 1 N m, else 1 N m.
+
+    Returns
+    -------
+    Q : ndarray (nx, nx)
+    R : ndarray (n_joints, n_joints)
+    """
+    nq, nu = model.nq, model.n_joints
+    for v, what in ((angle_tolerance, "angle_tolerance"), (rate_tolerance, "rate_tolerance"),
+                    (tip_tolerance, "tip_tolerance"), (energy_tolerance, "energy_tolerance")):
+        if v is not None and (isinstance(v, bool) or not np.isfinite(v) or v <= 0):
+            raise ModelInputError(f"{what} = {v!r} is not allowed: must be a finite number > 0")
+    if angle_tolerance is None:
+        raise ModelInputError("angle_tolerance = None is not allowed: give the acceptable "
+                              "joint-angle error (rad)")
+    Q = np.zeros((model.nx, model.nx))
+    j = model.joint_indices
+    Q[j, j] = 1.0 / angle_tolerance**2
+    if rate_tolerance is not None:
+        Q[nq + j, nq + j] = 1.0 / rate_tolerance**2
+    if tip_tolerance is not None:
+        C = link_tip_rows(model)
+        Q += C.T @ C / tip_tolerance**2
+    if energy_tolerance is not None:
+        Q += _energy_hessian(model, x_eq) / (2.0 * energy_tolerance)
+    if torque_scale is None:
+        lim = _limits(model)
+        scale = np.where(np.isfinite(lim), lim, np.maximum(np.abs(tau_eq), 1.0))
+    else:
+        scale = _as_vector(torque_scale, nu, "torque_scale")
+        if np.any(scale <= 0):
+            raise ModelInputError("torque_scale must be > 0 for every joint")
+    return 0.5 * (Q + Q.T), np.diag(1.0 / scale**2)
+
+
+@dataclass
+class LQRResult:
+    """An LQR design about an operating point.
+
+    Attributes
+    ----------
+    gain : ndarray (n_joints, nx)
+        K of u = τ* − K (x − x*).
+    closed_loop_poles : ndarray of complex
+        Poles of A − B K (for a discrete design, ln(z)/T of the sampled closed loop), sorted by
+        magnitude.
+    Q, R : ndarray
+        Weights used.
+    S : ndarray
+        Riccati solution.
+    sys : control.StateSpace
+        Open-loop linearization (outputs ``angles``, ``tip``, ``tip_deflection``).
+    x_eq, tau_eq : ndarray
+        Operating point.
+    control_period : float or None
+        Sampling period of a discrete design (None: continuous).
+    controller : StateFeedbackController
+        u = τ* − K (x − x*), saturated at the torque limits, for :func:`flexarm_ocp.simulate`.
+    """
+
+    gain: np.ndarray
+    closed_loop_poles: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+    sys: object
+    x_eq: np.ndarray
+    tau_eq: np.ndarray
+    control_period: float | None
+    controller: StateFeedbackController = field(repr=False)
+
+    def damping(self):
+        """(wn, zeta) of the closed-loop poles, see :func:`pole_table`."""
+        return pole_table(self.closed_loop_poles)
+
+    @property
+    def closed_loop(self):
+        """control.StateSpace: δẋ = (A − B K) δx + B v, the gain applied continuously."""
+        s = self.sys
+        return ct.ss(s.A - s.B @ self.gain, s.B, s.C, s.D, states=s.state_labels,
+                     inputs=s.input_labels, outputs=s.output_labels,
+                     name=f"{s.name}_closed_loop")
+
+
+def _period(control_period):
+    if control_period is None:
+        return None
+    if isinstance(control_period, bool) or not np.isfinite(control_period) \
+            or control_period <= 0:
+        raise ModelInputError(f"control_period = {control_period!r} is not allowed: must be a "
+                              "finite number > 0 (s) or None")
+    return float(control_period)
+
+
+def _weights(n, M, what):
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    if M.shape == (1, n) or M.shape == (n, 1) or (M.size == 1 and n == 1):
+        M = np.diag(M.ravel())
+    elif M.size == 1:
+        M = np.eye(n) * float(M.ravel()[0])
+    if M.shape != (n, n) or not np.all(np.isfinite(M)):
+        raise ModelInputError(f"{what} must be a finite {n}x{n} matrix or {n} diagonal values")
+    return 0.5 * (M + M.T)
+
+
+def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
+        rate_tolerance=None, tip_tolerance=None, energy_tolerance=None, torque_scale=None,
+        control_period=None):
+    """Linear-quadratic regulator about an equilibrium, with Bryson-rule default weights.
+
+    Minimises ∫ δxᵀ Q δx + δτᵀ R δτ dt of the exact linearization (python-control ``lqr``),
+    or, with ``control_period``, the sampled cost Σ of its zero-order-hold discretization
+    (``c2d`` then ``dlqr``: the optimal gain for a digital controller that holds its output,
+    which stays stable where a continuous gain sampled too slowly would not).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        Full or modally reduced model.
+    x_eq : optional
+        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+    Q, R : array_like, optional
+        Weights (matrices, or diagonals).  Default: Bryson's rule (:func:`bryson_weights`).
+    tau_eq : array_like, optional
+        Operating torque; default the holding torque.
+    angle_tolerance, rate_tolerance, tip_tolerance, energy_tolerance : float, optional
+        Bryson tolerances; defaults from :func:`default_tolerances` (2°, no rate term,
+        0.7 % of the arm length, a vibration-energy term that follows the tip tolerance).
+    torque_scale : array_like, optional
+        τ_max of R; default the torque limits.
+    control_period : float, optional
+        Design a sampled (discrete-time) regulator for this period (s).
+
+    Returns
+    -------
+    LQRResult
+    """
+    T = _period(control_period)
+    x, tau = operating_point(model, x_eq, tau_eq)
+    sys = linearize(model, x, tau, outputs=("angles", "tip", "tip_deflection"))
+    d = default_tolerances(model, tip_tolerance)
+    Qb, Rb = bryson_weights(
+        model, x, tau, d["angle_tolerance"] if angle_tolerance is None else angle_tolerance,
+        rate_tolerance, d["tip_tolerance"],
+        d["energy_tolerance"] if energy_tolerance is None else energy_tolerance,
+        torque_scale)
+    Q = Qb if Q is None else _weights(model.nx, Q, "Q")
+    R = Rb if R is None else _weights(model.n_joints, R, "R")
+    A, B = np.asarray(sys.A), np.asarray(sys.B)
+    K, S, E = _lqr_solve(A, B, Q, R, modal_basis(model, A, x), T)
+    ctrl = StateFeedbackController(K, x, tau, _limits(model), control_period=T,
+                                   name="lqr")
+    return LQRResult(gain=K, closed_loop_poles=_sorted_poles(E), Q=Q, R=R, S=S,
+                     sys=sys, x_eq=x, tau_eq=tau, control_period=T, controller=ctrl)
+
+
+# ----------------------------------------------------------------------------- LQG
+@dataclass
+class LQGResult:
+    """An LQG (Kalman filter + LQR) output-feedback design.
+
+    Attributes
+    ----------
+    lqr : LQRResult
+        The regulator (discrete design at ``control_period``).
+    estimator_gain : ndarray (nx, ny)
+        Stationary measurement-update gain M of x̂ = x̂⁻ + M (y − C x̂⁻).
+    covariance : ndarray (nx, nx)
+        Stationary a-priori error covariance P.
+    estimator_poles : ndarray of complex
+        Eigenvalues of A_d − A_d M C, as ln(z)/T.
+    measurements : list of str
+        Measurement channel names; ``noise`` their standard deviations.
+    sys : control.StateSpace
+        Linearization with the measurements as outputs.
+    control_period : float
+    controller : SampledLQGController
+        The output-feedback controller for :func:`flexarm_ocp.simulate` (pass
+        ``control_period=result.control_period`` there).
+    """
+
+    lqr: LQRResult
+    estimator_gain: np.ndarray
+    covariance: np.ndarray
+    estimator_poles: np.ndarray
+    measurements: list
+    noise: np.ndarray
+    sys: object
+    control_period: float
+    controller: SampledLQGController = field(repr=False)
+
+    @property
+    def closed_loop_poles(self):
+        """ndarray: regulator and estimator poles (separation principle)."""
+        return _sorted_poles(np.concatenate([self.lqr.closed_loop_poles,
+                                             self.estimator_poles]))
+
+
+def _noise_vector(noise, kinds, names):
+    if noise is None:
+        noise = {}
+    if isinstance(noise, dict):
+        for k in noise:
+            if k not in OUTPUTS:
+                raise ModelInputError(f"noise key {k!r} is not allowed: use output kinds "
+                                      + ", ".join(OUTPUTS))
+        out = []
+        for kind in dict.fromkeys(kinds):
+            n = kinds.count(kind)
+            out.append(_as_vector(noise.get(kind, DEFAULT_NOISE[kind]), n, f"noise[{kind!r}]"))
+        v = np.concatenate(out)
+    else:
+        v = _as_vector(noise, len(names), "noise")
+    if np.any(v <= 0):
+        raise ModelInputError("measurement noise levels must be > 0 (a Kalman filter needs "
+                              "every measurement to be noisy)")
+    return v
+
+
+def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
+        tau_eq=None, process_noise=None, control_period=1e-3, Q=None, R=None, seed=0,
+        gauge_offset=DEFAULT_GAUGE_OFFSET, initial_angle_std=1.0, x_hat0=None,
+        **lqr_options):
+    """LQG output feedback: a discrete Kalman filter on chosen measurements plus the LQR gain.
+
+    Both parts are designed on the zero-order-hold discretization (A_d, B_d) of the exact
+    linearization at ``control_period`` T (a digital controller: sample, compute, hold).  At
+    sample k the controller measures y_k = h(x_k) − h(x*) + v_k — the nonlinear outputs h with
+    Gaussian noise v_k ~ N(0, diag(noise²)) from a seeded generator — updates its estimate,
+    applies u_k = τ* − K x̂_k saturated at the torque limits and predicts the next state
+    (:class:`~flexarm_ocp.controllers.SampledLQGController`).  The filter assumes a white
+    torque disturbance of ``process_noise`` through B_d; it starts from x̂ = x* (or
+    ``x_hat0``) with the stationary covariance (python-control ``dlqe``) plus
+    ``initial_angle_std``² on the joint angles, so a first encoder reading is trusted, and
+    its gain converges to the stationary Kalman gain.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    x_eq : optional
+        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+    measurements : sequence of str, optional
+        Output kinds measured (:data:`OUTPUTS`); default joint encoders and root strain gauges.
+    noise : dict or array_like, optional
+        Measurement-noise standard deviations: per kind (``{"angles": 1e-3}``; missing kinds
+        from :data:`~flexarm_ocp.linear.DEFAULT_NOISE`) or one value per channel.
+    tau_eq : array_like, optional
+        Operating torque; default the holding torque.
+    process_noise : float or array_like, optional
+        Standard deviation of the torque disturbance per joint and sample (N m) assumed by the
+        filter; default 5 % of the torque scale of R.
+    control_period : float, optional
+        Sampling period T (s), default 1 ms.
+    Q, R, **lqr_options
+        Passed to :func:`lqr`.
+    seed : int, optional
+        Seed of the measurement-noise generator (re-seeded by ``controller.reset()``).
+    gauge_offset : float, optional
+        For ``root_strain``, see :func:`linearize`.
+    initial_angle_std : float, optional
+        Prior standard deviation of the joint angles at start (rad).
+    x_hat0 : array_like, optional
+        Initial state estimate; default x*.
+
+    Returns
+    -------
+    LQGResult
+    """
+    T = _period(control_period)
+    if T is None:
+        raise ModelInputError("control_period = None is not allowed for lqg: the estimator is "
+                              "discrete-time; give the sampling period (s)")
+    if not np.isfinite(initial_angle_std) or initial_angle_std < 0:
+        raise ModelInputError(f"initial_angle_std = {initial_angle_std!r} is not allowed: "
+                              "must be a finite number >= 0 (rad)")
+    x, tau = operating_point(model, x_eq, tau_eq)
+    reg = lqr(model, x, Q, R, tau_eq=tau, control_period=T, **lqr_options)
+    fn, names, kinds = output_function(model, measurements, gauge_offset)
+    y_eq, C = (np.array(v) for v in fn(x))
+    sigma = _noise_vector(noise, kinds, names)
+    A = np.asarray(reg.sys.A)
+    sysd = ct.c2d(ct.ss(A, reg.sys.B, C, 0), T)
+    Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+    tau_scale = 1.0 / np.sqrt(np.diag(reg.R))
+    w = 0.05 * tau_scale if process_noise is None else _as_vector(
+        process_noise, model.n_joints, "process_noise")
+    if np.any(w <= 0):
+        raise ModelInputError("process_noise must be > 0 for every joint")
+    # torque disturbance through B_d, plus a tiny state noise so that every mode is estimable
+    W = Bd @ np.diag(w**2) @ Bd.T + 1e-16 * np.eye(model.nx)
+    V = np.diag(sigma**2)
+    Tm = modal_basis(model, A, x)
+    Ti = np.linalg.inv(Tm)
+    Wz = Ti @ W @ Ti.T
+    _, Pz, Ez = ct.dlqe(Ti @ Ad @ Tm, np.eye(model.nx), C @ Tm, 0.5 * (Wz + Wz.T), V)
+    P = Tm @ np.asarray(Pz) @ Tm.T
+    P = 0.5 * (P + P.T)
+    Mgain = P @ C.T @ np.linalg.inv(C @ P @ C.T + V)
+    est = _sorted_poles(np.log(np.asarray(Ez, dtype=complex)) / T)
+    P0 = P.copy()
+    P0[model.joint_indices, model.joint_indices] += initial_angle_std**2
+    x_hat0 = None if x_hat0 is None else _as_vector(x_hat0, model.nx, "x_hat0")
+    ctrl = SampledLQGController(Ad, Bd, C, reg.gain, W, V, P0, x, tau, _limits(model), T,
+                                measurement=fn, y_eq=y_eq.ravel(), noise=sigma, seed=seed,
+                                x_hat0=x_hat0, transform=Tm)
+    sys = ct.ss(A, reg.sys.B, C, np.zeros((C.shape[0], model.n_joints)),
+                states=list(model.state_names), inputs=list(model.input_names), outputs=names,
+                name=f"{model.arm.name}_measurements")
+    return LQGResult(lqr=reg, estimator_gain=Mgain, covariance=P, estimator_poles=est,
+                     measurements=names, noise=sigma, sys=sys, control_period=T,
+                     controller=ctrl)
+
+
+# ------------------------------------------------------------------------ PD baseline
+def pd_controller(model, x_eq=None, tau_eq=None, bandwidth=None, damping_ratio=1.0,
+                  control_period=None):
+    """Joint PD baseline tuned on the rigid arm, plus the gravity holding torque.
+
+    τ_i = τ*_i − k_p,i (θ_i − θ*_i) − k_d,i θ̇_i with k_p = J_i ω², k_d = 2 ζ J_i ω, J_i the
+    rigid inertia about joint i (:func:`rigid_joint_inertia`): each rigid joint then has the
+    closed-loop poles of s² + 2ζω s + ω² (critically damped for ζ = 1).  Saturated at the torque
+    limits.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    x_eq, tau_eq : optional
+        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+    bandwidth : float or array_like, optional
+        ω (rad/s) per joint; default a third of the model's first clamped natural frequency,
+        the usual margin below the first structural mode.
+    damping_ratio : float, optional
+        ζ, default 1 (critical damping).
+    control_period : float, optional
+        Recorded on the controller (it is stateless, so works sampled or continuous).
+
+    Returns
+    -------
+    StateFeedbackController
+        With extra attributes ``kp``, ``kd`` and ``bandwidth``.
+
+    Notes
+    -----
+    Evaluated continuously the law is collocated and passive, so it cannot destabilise the
+    flexible modes.  Sampled with a zero-order hold it can: with little hub inertia (the paper
+    arm has none) the joint rate feedback acts on the small modal inertia of the high FE
+    modes, and at 1 ms the undamped paper and two-link models are unstable under this PD.
+    :func:`lqr` with ``control_period`` accounts for the sampling.
+    """
+    x, tau = operating_point(model, x_eq, tau_eq)
+    if bandwidth is None:
+        w1 = model.natural_frequencies(clamped=True, angles=x[model.joint_indices])
+        bandwidth = abs(float(w1[0])) / 3.0
+    w = _as_vector(bandwidth, model.n_joints, "bandwidth")
+    if np.any(w <= 0) or not np.isfinite(damping_ratio) or damping_ratio <= 0:
+        raise ModelInputError("bandwidth and damping_ratio must be > 0")
+    J = rigid_joint_inertia(model, x[model.joint_indices])
+    kp, kd = J * w**2, 2.0 * damping_ratio * J * w
+    K = np.zeros((model.n_joints, model.nx))
+    K[np.arange(model.n_joints), model.joint_indices] = kp
+    K[np.arange(model.n_joints), model.nq + model.joint_indices] = kd
+    ctrl = StateFeedbackController(K, x, tau, _limits(model), control_period=_period(
+        control_period), name="pd")
+    ctrl.kp, ctrl.kd, ctrl.bandwidth = kp, kd, w
+    return ctrl

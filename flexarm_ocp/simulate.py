@@ -1,0 +1,548 @@
+"""Forward simulation of a :class:`~flexarm_ocp.model.FlexibleArmModel`: :func:`simulate`.
+
+The model M(q) q̈ + f(q, q̇) = B τ is integrated as ẋ = [q̇; a] with a = M⁻¹(B τ − f), solved
+numerically (sparse LDL) inside CasADi.  Stiff integrators need ∂ẋ/∂x; since the residual
+R(y, a) = M a + f − B τ is linear in a, the implicit function theorem gives
+∂a/∂y = −M⁻¹ ∂R/∂y at the solved a: one factorization and a few back-substitutions, about ten
+times cheaper than differentiating through the solve.  CasADi gets it as a custom Jacobian.
+
+Time is normalized per output interval: interval [t_k, t_k + h_k] is the unit interval
+s ∈ [j, j+1] of its chunk, t = c + h s, dx/ds = h ẋ.  One integrator with the output grid
+s = 1..K then serves every chunk of K intervals of any lengths; (h, c) and the torque, affine in t
+on each interval (τ = τ0 + σ t), are its piecewise-constant input u.  On a uniform grid u does not
+change between outputs, so the integrator is not restarted there.
+"""
+from __future__ import annotations
+
+import math
+import time
+from numbers import Real
+
+import casadi as ca
+import numpy as np
+
+from .errors import ModelInputError
+from .results import SimulationResult
+
+#: method name -> (CasADi plugin, extra options)
+METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
+           "idas": ("idas", {}), "rosenbrock": ("rosenbrock", {}),
+           "rk4": ("erk", {"method": "rk4"})}
+_FIXED = ("rosenbrock", "rk4")
+_MAX_STEPS = 100000  # per output interval (CVODES/IDAS)
+
+
+def _err(msg):
+    return ModelInputError(" ".join(str(msg).split()))
+
+
+def _positive(v, what):
+    if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v) or v <= 0:
+        raise _err(f"{what} = {v!r} is not allowed: must be a finite number > 0")
+    return float(v)
+
+
+# ----------------------------------------------------------------- CasADi building blocks
+def _acceleration_function(name, y, a, r):
+    """MX Function y -> a solving r(y, a) = 0 for r linear in a, with the custom Jacobian
+    ∂a/∂y = −(∂r/∂a)⁻¹ ∂r/∂y (y, a)."""
+    A = ca.Function(name + "_A", [y], [ca.jacobian(r, a)])
+    r0 = ca.Function(name + "_r0", [y], [ca.substitute(r, a, ca.SX.zeros(a.shape))])
+    dr = ca.Function(name + "_dr", [y, a], [ca.jacobian(r, y)])
+    ym, out = ca.MX.sym("y", y.numel()), ca.MX.sym("out_a", a.numel())
+    Am = A(ym)
+    jac = ca.Function("jac_" + name, [ym, out], [-ca.solve(Am, dr(ym, out), "ldl")],
+                      ["y", "out_a"], ["jac_a_y"])
+    return ca.Function(name, [ym], [ca.solve(Am, -r0(ym), "ldl")], ["y"], ["a"],
+                       {"custom_jacobian": jac, "jac_penalty": 0})
+
+
+def _cache(model):
+    return model.__dict__.setdefault("_simulate_cache", {})
+
+
+def _elastic_index(model):
+    return np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
+
+
+def _forward_acceleration(model):
+    """a(y), y = [x; τ]: accelerations of the free arm."""
+    c = _cache(model)
+    if "acc" not in c:
+        a = ca.SX.sym("a", model.nq)
+        r = model.implicit_dynamics(model.x, a, model.tau)
+        c["acc"] = _acceleration_function("acc", ca.vertcat(model.x, model.tau), a, r)
+    return c["acc"]
+
+
+def _driven_acceleration(model):
+    """a_e(y), y = [q_e; q̇_e; θ; θ̇; θ̈]: the elastic rows M_ee a_e = −f_e − M_ej θ̈ with the
+    joints prescribed (B τ has no elastic rows)."""
+    c = _cache(model)
+    if "acc_driven" not in c:
+        e, j, nj = _elastic_index(model), model.joint_indices, model.n_joints
+        xe, ae = ca.SX.sym("xe", 2 * e.size), ca.SX.sym("ae", e.size)
+        th, dth, ddth = (ca.SX.sym(s, nj) for s in ("th", "dth", "ddth"))
+        q, dq, acc = (ca.SX.zeros(model.nq) for _ in range(3))
+        q[j], q[e], dq[j], dq[e], acc[j], acc[e] = th, xe[:e.size], dth, xe[e.size:], ddth, ae
+        r = model.implicit_dynamics(ca.vertcat(q, dq), acc, ca.SX.zeros(nj))[e]
+        c["acc_driven"] = _acceleration_function("acc_driven", ca.vertcat(xe, th, dth, ddth),
+                                                 ae, r)
+    return c["acc_driven"]
+
+
+class _PyFunction(ca.Callback):
+    """A Python callable (t) or (t, x) -> flat vector inside a CasADi graph (derivatives by
+    forward differences).  After a NaN or an exception every later call returns NaN, so that
+    the integrator stops at once instead of retrying smaller steps; the exception is kept."""
+
+    def __init__(self, label, fn, n_x, n_out):
+        ca.Callback.__init__(self)
+        self._fn, self._nx, self._nout = fn, n_x, n_out
+        self.label, self.error, self.bad_t = label, None, None
+        self.construct("user_" + label.split("(")[0], {"enable_fd": True, "fd_method": "forward"})
+
+    def get_n_in(self):
+        return 2 if self._nx else 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(1 if i == 0 else self._nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self._nout, 1)
+
+    def eval(self, arg):
+        if self.bad_t is None:
+            t = float(arg[0])
+            try:
+                out = self._fn(t, *((np.array(arg[1]).ravel(),) if self._nx else ()))
+                if np.all(np.isfinite(out)):
+                    return [ca.DM(out)]
+            except Exception as exc:
+                self.error = exc
+            self.bad_t = t
+        return [ca.DM.nan(self._nout, 1)]
+
+
+def _reason(text):
+    """One readable line from a CasADi/SUNDIALS error message."""
+    for code, msg in (("TOO_MUCH_WORK", f"more than {_MAX_STEPS} steps in one output interval"),
+                      ("CONV_FAIL", "the Newton iteration did not converge"),
+                      ("ERR_FAIL", "the error test failed repeatedly (step size too small)"),
+                      ("RHSFUNC", "the dynamics gave NaN or Inf"),
+                      ("RES_FAIL", "the dynamics gave NaN or Inf")):
+        if code in text:
+            return msg
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()] or ["unknown error"]
+    return lines[-1].split(": ", 1)[-1][:160]
+
+
+# ------------------------------------------------------------------------- the runner
+class _Runner:
+    """Builds the integrators of one simulate() call and marches chunks of intervals, stopping
+    at an integrator failure or a blown-up state (``failure`` then says when and why)."""
+
+    def __init__(self, model, method, rtol, atol, sub, limits, check):
+        self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
+        self.limits, self.check = limits, check
+        self.steps, self.failure, self.build_time, self.callback = 0, None, 0.0, None
+
+    def integrator(self, kind, K):
+        """Integrator over s = 1..K; ``kind`` is 'input', 'callback' or 'joint'."""
+        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None)
+        cache = _cache(self.model)
+        if kind == "input" and key in cache:
+            return cache[key]
+        t0 = time.perf_counter()
+        m, nu = self.model, self.model.n_joints
+        s, u = ca.MX.sym("s"), ca.MX.sym("u", 2 + 2 * nu)
+        t = u[1] + u[0] * s  # t = c + h s
+        if kind == "joint":
+            ne = _elastic_index(m).size
+            x = ca.MX.sym("x", 2 * ne)
+            xdot = ca.vertcat(x[ne:], _driven_acceleration(m)(ca.vertcat(x, self.callback(t))))
+        else:
+            x = ca.MX.sym("x", m.nx)
+            tau = self.callback(t, x) if kind == "callback" else u[2:2 + nu] + u[2 + nu:] * t
+            if self.limits is not None:
+                tau = ca.fmin(ca.fmax(tau, -self.limits), self.limits)
+            xdot = ca.vertcat(x[m.nq:], _forward_acceleration(m)(ca.vertcat(x, tau)))
+        plugin, opts = METHODS[self.method]
+        opts = dict(opts, show_eval_warnings=False)
+        if plugin in ("cvodes", "idas"):
+            opts.update(reltol=self.rtol, abstol=self.atol, max_num_steps=_MAX_STEPS,
+                        disable_internal_warnings=True, linear_solver="csparse")  # sparse LU
+        else:
+            opts["step_size"] = 1.0 / self.sub
+        F = ca.integrator(f"sim_{kind}_{K}", plugin, {"t": s, "x": x, "u": u,
+                                                     "ode": u[0] * xdot},
+                          0.0, [float(k) for k in range(1, K + 1)], opts)
+        if kind == "input":
+            if sum(isinstance(k, tuple) for k in cache) >= 16:  # bound the cache
+                del cache[next(k for k in cache if isinstance(k, tuple))]
+            cache[key] = F
+        self.build_time += time.perf_counter() - t0
+        return F
+
+    def _call(self, F, x0, U):
+        cb = self.callback
+        if cb is not None:
+            cb.bad_t = None
+        try:
+            X = np.array(F(x0=x0, u=U)["xf"]).T
+        except RuntimeError as exc:
+            if cb is not None and cb.error is not None:
+                raise cb.error
+            if cb is not None and cb.bad_t is not None:
+                return None, f"{cb.label} returned NaN or Inf at t = {cb.bad_t:.6g} s"
+            return None, _reason(str(exc))
+        st = F.stats()
+        self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
+        return X, None
+
+    def march(self, kind, K, t, x0, tau0, slope, embed=None):
+        """States at t[0], t[1], … (to the end or the last good sample) with the torque
+        τ0 + σ t on each interval of the grid t."""
+        N, nu, h = t.size - 1, self.model.n_joints, np.diff(t)
+        rows, k = [np.asarray(x0, float)], 0
+        F = self.integrator(kind, K)
+        while k < N and self.failure is None:
+            n = min(K, N - k)
+            U = np.zeros((2 + 2 * nu, K))
+            U[0, :n] = h[k:k + n]
+            U[1, :] = t[k + n]  # padding intervals: h = 0, time frozen at the chunk end
+            U[1, :n] = t[k:k + n] - h[k:k + n] * np.arange(n)
+            U[2:2 + nu, :n], U[2 + nu:, :n] = tau0[k:k + n].T, slope[k:k + n].T
+            X, why = self._call(F, rows[-1], U)
+            if X is None:  # replay interval by interval to locate the failure
+                F1, X = self.integrator(kind, 1), []
+                for i in range(n):
+                    Ui = U[:, i:i + 1].copy()
+                    Ui[1] = t[k + i]  # the one-interval integrator starts at s = 0
+                    Xi, why = self._call(F1, X[-1] if X else rows[-1], Ui)
+                    if Xi is None:
+                        self.failure = (f"integrator failed between t = {t[k + i]:.6g} s and "
+                                        f"t = {t[k + i + 1]:.6g} s: {why}")
+                        break
+                    X.append(Xi[0])
+                X = np.array(X).reshape(-1, rows[0].size)
+            X = X[:n]
+            bad = self.check(embed(X) if embed else X, t[k + 1:k + 1 + X.shape[0]])
+            if bad is not None:
+                X, self.failure = X[:bad[0]], bad[1]
+            rows.extend(X)
+            k += n
+        return np.array(rows)
+
+
+# ------------------------------------------------------------------------ input parsing
+def _initial_state(model, x0, angles0=None):
+    if x0 is None:
+        return model.static_equilibrium(angles0).x.copy()
+    try:
+        v = np.atleast_1d(np.asarray(x0, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        raise _err(f"x0 = {x0!r} is not allowed: must be numbers") from None
+    if not np.all(np.isfinite(v)):
+        raise _err("x0 contains NaN or infinite values")
+    if v.size == model.n_joints:
+        return model.static_equilibrium(v).x.copy()
+    if v.size in (model.nq, model.nx):
+        return np.concatenate([v, np.zeros(model.nx - v.size)])
+    raise _err(f"x0 has {v.size} values: give {model.n_joints} joint angles, {model.nq} "
+               f"coordinates q, or the full state of {model.nx} values")
+
+
+def _blowup_check(model, max_deflection):
+    """check(X, times) -> (index, message) of the first non-finite sample or of the first with
+    a nodal deflection (nodal values basis·w of each link) beyond the limit; None if none."""
+    rows, lim, names = [], [], []
+    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
+        D = np.zeros((lm.basis.shape[0] // 2, model.nq))
+        D[:, s] = lm.basis[0::2]
+        rows.append(D)
+        lim += [link.length if max_deflection is None else max_deflection] * D.shape[0]
+        names += [f"w{i + 1}_{n}" for n in range(2, D.shape[0] + 2)]
+    D, lim = np.vstack(rows), np.array(lim)
+
+    def check(X, times):
+        w = np.abs(np.nan_to_num(X[:, :model.nq], nan=np.inf) @ D.T)
+        bad = ~np.all(np.isfinite(X), axis=1) | np.any(w > lim, axis=1)
+        if not bad.any():
+            return None
+        i = int(np.argmax(bad))
+        if not np.all(np.isfinite(X[i])):
+            return i, f"state became non-finite at t = {times[i]:.6g} s"
+        k = int(np.argmax(w[i] - lim))
+        return i, (f"state blew up at t = {times[i]:.6g} s: nodal deflection {names[k]} = "
+                   f"{w[i, k]:.3g} m exceeds {lim[k]:.3g} m")
+    return check
+
+
+def _vector_fn(fn, n, what):
+    """Wrap a user callable so that it returns a float vector of length n."""
+    def wrapped(*args):
+        out = np.atleast_1d(np.asarray(fn(*args), dtype=float)).ravel()
+        out = np.repeat(out, n) if out.size == 1 else out
+        if out.size != n:
+            raise _err(f"{what} returned {out.size} values; the model needs {n}")
+        return out
+    return wrapped
+
+
+def _checked(fn, args, what):
+    out = fn(*args)
+    if not np.all(np.isfinite(out)):
+        raise _err(f"{what} returned NaN or infinite values at t = {args[0]:g} s")
+    return out
+
+
+def _torque_samples(torque, nu, hold):
+    """(times, values) of the torque: constant, or samples (times, values)."""
+    if not (isinstance(torque, tuple) and len(torque) == 2):
+        try:
+            c = np.atleast_1d(np.asarray(0.0 if torque is None else torque, float)).ravel()
+        except (TypeError, ValueError):
+            raise _err(f"torque = {torque!r} is not allowed: give a number, one per joint, "
+                       "(times, values) samples or a callable torque(t, x)") from None
+        c = np.repeat(c, nu) if c.size == 1 else c
+        if c.size != nu or not np.all(np.isfinite(c)):
+            raise _err(f"torque = {c.tolist()} is not allowed: give one finite value per "
+                       f"joint ({nu})")
+        return np.zeros(1), c[None, :]
+    try:
+        times = np.asarray(torque[0], dtype=float).ravel()
+        vals = np.asarray(torque[1], dtype=float).reshape(times.size, -1)
+    except (TypeError, ValueError):
+        raise _err("torque = (times, values): values must have one row (of one value per "
+                   "joint) per time") from None
+    vals = np.repeat(vals, nu, axis=1) if vals.shape[1] == 1 else vals
+    if vals.shape[1] != nu or times.size == 0:
+        raise _err(f"torque samples have {vals.shape[1]} values per time; the model has {nu} "
+                   "joints")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(vals))):
+        raise _err("torque samples contain NaN or infinite values")
+    if np.any(np.diff(times) <= 0):
+        raise _err("torque sample times must be strictly increasing")
+    return times, vals
+
+
+def _interval_torque(t, times, vals, hold):
+    """Affine torque τ0 + σ t on each interval of the grid t (samples are breakpoints)."""
+    left = t[:-1]
+    i = np.clip(np.searchsorted(times, left, side="right") - 1, 0, times.size - 1)
+    if hold == "zoh" or times.size == 1:
+        return vals[i], np.zeros_like(vals[i])
+    seg = np.clip(i, 0, times.size - 2)
+    slope = (vals[seg + 1] - vals[seg]) / (times[seg + 1] - times[seg])[:, None]
+    inside = ((left >= times[0]) & (left < times[-1]))[:, None]
+    slope = np.where(inside, slope, 0.0)
+    start = np.where(inside, vals[seg] + slope * (left - times[seg])[:, None], vals[i])
+    return start - slope * left[:, None], slope
+
+
+def _merge(grid, extra):
+    """Grid with breakpoints added inside (0, T); returns it and the mask of output times."""
+    T = grid[-1]
+    extra = np.asarray([e for e in extra if 0 < e < T], float)
+    if extra.size:
+        extra = extra[np.abs(extra[:, None] - grid[None, :]).min(axis=1) > 1e-9 * T]
+    order = np.argsort(np.concatenate([grid, extra]), kind="stable")
+    mask = np.concatenate([np.ones(grid.size, bool), np.zeros(extra.size, bool)])[order]
+    return np.concatenate([grid, extra])[order], mask
+
+
+def _chunk(n):
+    """Intervals per integrator call: a sixteenth of the run, so that a blow-up is caught early
+    and a failure is replayed over a short span only."""
+    return max(1, min(n, math.ceil(n / 16)))
+
+
+# ------------------------------------------------------------------------------ simulate
+def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion=None,
+             output_dt=None, method="cvodes", rtol=1e-8, atol=1e-10, control_period=None,
+             hold="zoh", step_size=None, saturate=False, max_deflection=None):
+    """Simulate the arm forward in time.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    t_final : float
+        Final time (s), > 0.
+    x0 : array_like, optional
+        None: at rest at zero joint angles in the static equilibrium under gravity (the joints
+        are then released unless a torque holds them).  ``n_joints`` values: joint angles, at
+        rest in the static equilibrium there.  ``nq`` values: coordinates q, zero rates.
+        ``nx`` values: the full state [q; q̇].
+    torque : float, array_like, tuple or callable, optional
+        Joint torques (N m): None (zero); a constant (scalar or one per joint); samples
+        ``(times, values)`` held by ``hold``; or ``torque(t, x)`` evaluated continuously.
+    controller : callable or object, optional
+        ``controller(t, x) -> torque``; its ``reset()``, if any, is called first.  With
+        ``control_period`` it is evaluated at t = k*period only and its output held (zero-order
+        hold, as a digital controller); otherwise continuously.
+    joint_motion : callable, optional
+        ``joint_motion(t) -> (angles, rates, accelerations)`` prescribes every joint.  The
+        elastic coordinates obey M_ee a_e = −f_e − M_ej θ̈ and ``res.tau`` is the drive torque,
+        the joint rows of M a + f.  The output holds the prescribed joint states; the initial
+        elastic state comes from ``x0`` (None: static equilibrium at the initial angles).
+    output_dt : float, optional
+        Output spacing (s), default ``max(1e-3, t_final/2000)``.  The grid has
+        N = ceil(t_final/output_dt) equal intervals.  Torque sample times and control instants
+        are integration breakpoints but are not reported.
+    method : {'cvodes', 'adams', 'idas', 'rosenbrock', 'rk4'}, optional
+        Adaptive: 'cvodes' (default; variable-order BDF, stiff, exact Jacobian), 'adams'
+        (CVODES Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the
+        step) and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.  Fixed
+        step ``step_size``: 'rosenbrock' (linearly implicit, L-stable, order 5) damps modes
+        with ω·step ≫ 1 numerically and may fail on violent transients; 'rk4' (explicit) is
+        only for non-stiff models (ω_max·step < 2.8).
+    rtol, atol : float, optional
+        Tolerances of the adaptive methods.
+    control_period : float, optional
+        Sampling period (s) of ``controller``.
+    hold : {'zoh', 'linear'}, optional
+        Hold of torque samples; before the first and after the last sample the end value is
+        held.  With 'zoh' the torque reported at a sample time is the new value.
+    step_size : float, optional
+        Step of the fixed-step methods (s); default ``min(1e-3, output spacing)``.
+    saturate : bool, optional
+        Clip applied torques to the links' ``torque_limit`` (default False: unlimited).
+    max_deflection : float, optional
+        Blow-up threshold (m) on every elastic nodal deflection; default each link's length.
+
+    Returns
+    -------
+    SimulationResult
+        ``success`` is False when the integrator failed or the state blew up (non-finite, or a
+        nodal deflection beyond the threshold); the samples before are kept and ``message``
+        says when and why.  With a digital controller the last sample reports the torque held
+        over the last period.
+
+    Raises
+    ------
+    ModelInputError
+        For invalid arguments, with a one-line message.
+    """
+    wall0 = time.perf_counter()
+    if not all(hasattr(model, a) for a in ("forward_dynamics", "implicit_dynamics", "nx")):
+        raise _err(f"model = {model!r} is not allowed: must be a FlexibleArmModel")
+    T = _positive(t_final, "t_final")
+    dt = max(1e-3, T / 2000) if output_dt is None else _positive(output_dt, "output_dt")
+    if method not in METHODS:
+        raise _err(f"method = {method!r} is not allowed: use one of {', '.join(METHODS)}")
+    rtol, atol = _positive(rtol, "rtol"), _positive(atol, "atol")
+    given = [n for n, v in (("torque", torque), ("controller", controller),
+                            ("joint_motion", joint_motion)) if v is not None]
+    if len(given) > 1:
+        raise _err(f"give at most one of torque, controller and joint_motion, not {given}")
+    for what, fn in (("controller(t, x)", controller), ("joint_motion(t)", joint_motion)):
+        if fn is not None and not callable(fn):
+            raise _err(f"{what.split('(')[0]} must be callable as {what}")
+    if control_period is not None:
+        control_period = _positive(control_period, "control_period")
+        if controller is None:
+            raise _err("control_period needs a controller")
+    if hold not in ("zoh", "linear"):
+        raise _err(f"hold = {hold!r} is not allowed: use 'zoh' or 'linear'")
+    dmax = None if max_deflection is None else _positive(max_deflection, "max_deflection")
+    grid = np.linspace(0.0, T, max(1, math.ceil(T / dt - 1e-9)) + 1)
+    sub = 1
+    if method in _FIXED:
+        step = min(1e-3, grid[1]) if step_size is None else _positive(step_size, "step_size")
+        sub = max(1, math.ceil(grid[1] / step - 1e-9))  # fixed steps per output interval
+    nu, nq = model.n_joints, model.nq
+    limits = np.array([np.inf if k.torque_limit is None else k.torque_limit
+                       for k in model.arm.links])
+    sat = (lambda v: np.clip(v, -limits, limits)) if saturate else (lambda v: v)
+    run = _Runner(model, method, rtol, atol, sub, limits if saturate else None,
+                  _blowup_check(model, dmax))
+    zeros = np.zeros((grid.size - 1, nu))
+    if joint_motion is not None:
+        def flat(t):
+            return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
+                                   for v in joint_motion(t)])
+        jm = _vector_fn(flat, 3 * nu, "joint_motion(t)")
+        x0 = _initial_state(model, x0, _checked(jm, (0.0,), "joint_motion(t)")[:nu])
+        e = _elastic_index(model)
+        run.callback = _PyFunction("joint_motion(t)", jm, 0, 3 * nu)
+        Xe = run.march("joint", _chunk(grid.size - 1), grid, np.r_[x0[e], x0[nq + e]], zeros,
+                       zeros, embed=lambda X: _embed(model, X, e))
+        P = np.array([jm(ti) for ti in grid[:Xe.shape[0]]]).reshape(-1, 3 * nu)
+        x = _embed(model, Xe, e, P)
+        tau = _drive_torque(model, x, Xe, P, e)
+    elif controller is not None and control_period is not None:
+        if hasattr(controller, "reset"):
+            controller.reset()
+        x0 = _initial_state(model, x0)
+        ctrl = _vector_fn(controller, nu, "controller(t, x)")
+        tc = np.arange(0.0, T * (1 - 1e-12), control_period)
+        g, mask = _merge(grid, tc)
+        starts = np.searchsorted(g, tc - 2e-9 * T)  # instants were snapped within 1e-9 T
+        ends = np.append(starts[1:], g.size - 1)
+        K = int(np.max(ends - starts))
+        X, held = [x0], np.zeros((g.size, nu))
+        for k0, k1 in zip(starts, ends):  # one integrator call per control period
+            u = sat(ctrl(float(g[k0]), X[-1]))
+            if not np.all(np.isfinite(u)):
+                run.failure = f"controller(t, x) returned NaN or Inf at t = {g[k0]:.6g} s"
+                break
+            held[k0:k1 + 1] = u
+            rows = run.march("input", K, g[k0:k1 + 1], X[-1], np.tile(u, (k1 - k0, 1)),
+                             np.zeros((k1 - k0, nu)))
+            X.extend(rows[1:])
+            if run.failure:
+                break
+        n = len(X)
+        x, tau = np.array(X)[mask[:n]], held[:n][mask[:n]]
+    elif controller is not None or callable(torque):
+        what = "controller(t, x)" if controller is not None else "torque(t, x)"
+        fn = _vector_fn(controller if controller is not None else torque, nu, what)
+        if hasattr(controller, "reset"):
+            controller.reset()
+        x0 = _initial_state(model, x0)
+        _checked(fn, (0.0, x0), what)
+        run.callback = _PyFunction(what, fn, model.nx, nu)
+        x = run.march("callback", _chunk(grid.size - 1), grid, x0, zeros, zeros)
+        tau = np.array([sat(fn(ti, xi)) for ti, xi in zip(grid, x)]).reshape(-1, nu)
+    else:
+        x0 = _initial_state(model, x0)
+        times, vals = _torque_samples(torque, nu, hold)
+        g, mask = _merge(grid, times)
+        tau0, slope = _interval_torque(g, times, sat(vals), hold)
+        X = run.march("input", _chunk(g.size - 1), g, x0, tau0, slope)
+        seg = np.minimum(np.arange(len(X)), g.size - 2)  # the last point: the last interval
+        tau_all = tau0[seg] + slope[seg] * g[:len(X), None]
+        x, tau = X[mask[:len(X)]], tau_all[mask[:len(X)]]
+    ok = run.failure is None
+    stats = {"method": method, "rtol": rtol, "atol": atol, "build_time": run.build_time,
+             "step_size": grid[1] / sub if method in _FIXED else None}
+    t_out = grid[:x.shape[0]]
+    return SimulationResult.from_model(model, t_out, x, tau, success=ok,
+                                       message=f"reached t = {T:g} s" if ok else run.failure,
+                                       wall_time=time.perf_counter() - wall0,
+                                       steps=run.steps or t_out.size, stats=stats)
+
+
+def _embed(model, Xe, e, P=None):
+    """Full states from elastic states (and prescribed joint states P = [θ, θ̇, θ̈])."""
+    nq, nu, j = model.nq, model.n_joints, model.joint_indices
+    x = np.zeros((Xe.shape[0], model.nx))
+    x[:, e], x[:, nq + e] = Xe[:, :e.size], Xe[:, e.size:]
+    if P is not None:
+        x[:, j], x[:, nq + j] = P[:, :nu], P[:, nu:2 * nu]
+    return x
+
+
+def _drive_torque(model, x, Xe, P, e):
+    """τ = joint rows of M a + f with a = [θ̈ prescribed; a_e solved]."""
+    n, nu = x.shape[0], model.n_joints
+    ae = np.array(_driven_acceleration(model).map(n)(np.hstack([Xe, P]).T)).T
+    a = np.zeros((n, model.nq))
+    a[:, model.joint_indices], a[:, e] = P[:, 2 * nu:], ae
+    r = np.array(model.implicit_dynamics.map(n)(x.T, a.T, np.zeros((nu, n)))).T
+    return r[:, model.joint_indices]
