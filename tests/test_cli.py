@@ -155,3 +155,27 @@ def test_modes_with_reduction_and_stiffening(capsys):
     assert json.loads(out)["frequencies_hz"][0] > full[0] * 1.01
     code, out, err = run(["modes", "--modes", "99"], capsys)
     assert code == 2 and "at most 8" in err and len(err.strip().splitlines()) == 1
+
+
+def test_simulate_defaults_reproduce_paper_run(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(["simulate", "--elements", "2", "--json"], capsys)
+    assert code == 0, err
+    data = json.loads(out)
+    assert data["t_final"] == pytest.approx(2.0)
+    assert data["energy_drift"] < 1e-6          # undamped and unforced: reported
+    assert (tmp_path / "simulation.csv").exists() and (tmp_path / "simulation.png").exists()
+    header = (tmp_path / "simulation.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t", "theta1", "dtheta1"] and header[-3:] == ["tip_x", "tip_y",
+                                                                         "tip_deflection"]
+
+
+def test_simulate_bad_output_folder_and_torque_keep_files(tmp_path, capsys):
+    good = tmp_path / "keep.csv"
+    good.write_text("old")
+    code, _, err = run(["simulate", "--elements", "1", "--out", str(tmp_path / "no" / "x.csv")],
+                       capsys)
+    assert code == 2 and "does not exist" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "--torque", "abc", "--out", str(good)])
+    assert info.value.code == 2 and good.read_text() == "old"

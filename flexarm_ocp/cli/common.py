@@ -6,7 +6,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 
 from ..errors import FlexarmError
 
@@ -113,31 +112,6 @@ def check_output_path(path: str, what: str) -> None:
         raise UsageError(f"{what} {path!r} is a folder, not a file")
     if not os.access(folder, os.W_OK):
         raise UsageError(f"{what} {path!r}: folder {folder!r} is not writable")
-
-
-def atomic_save(path: str, write) -> None:
-    """Write a file through a temporary file in the same folder, then rename it into place.
-
-    A failure while writing leaves any existing file at ``path`` untouched.
-
-    Parameters
-    ----------
-    path : str
-        Destination.
-    write : callable
-        ``write(tmp_path)`` produces the file at ``tmp_path``.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    suffix = os.path.splitext(path)[1]
-    fd, tmp = tempfile.mkstemp(prefix=".flexarm-", suffix=suffix, dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def add_model_options(p):

@@ -1,0 +1,110 @@
+"""``flexarm simulate``: forward simulation, CSV and figures."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..results import atomic_path
+from ..simulate import METHODS, simulate
+from .common import (UsageError, add_model_options, build_model, check_output_path,
+                     parse_angles, positive_float, print_json)
+
+
+def add_parser(sub, arm_argument):
+    """Register the ``simulate`` subcommand."""
+    p = sub.add_parser("simulate", help="simulate the arm (default: the paper's released arm)")
+    arm_argument(p)
+    add_model_options(p)
+    p.add_argument("--t-final", type=positive_float("--t-final"), default=2.0, metavar="S",
+                   help="simulated time in s (default 2)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--torque", type=_floats, metavar="NM",
+                   help="constant joint torques, comma-separated (default 0)")
+    g.add_argument("--torque-csv", metavar="FILE",
+                   help="torque samples: columns t, tau1, ... (header row; linear hold)")
+    p.add_argument("--theta0", type=parse_angles, metavar="ANGLES",
+                   help="initial joint angles (default 0: horizontal); the arm starts at rest, "
+                        "undeformed, as in the paper")
+    p.add_argument("--output-dt", type=positive_float("--output-dt"), metavar="S",
+                   help="output step (default max(1 ms, t_final/2000))")
+    p.add_argument("--method", choices=sorted(METHODS), default="cvodes",
+                   help="integrator (default cvodes, BDF)")
+    p.add_argument("--rtol", type=positive_float("--rtol"), default=1e-8,
+                   help="relative tolerance (default 1e-8)")
+    p.add_argument("--out", default="simulation.csv", metavar="FILE.csv",
+                   help="CSV output (default simulation.csv)")
+    p.add_argument("--plot", default="simulation.png", metavar="FILE.png",
+                   help="figure: angles, torques, tip deflection and deflected shapes "
+                        "(default simulation.png; 'none' to skip)")
+    p.add_argument("--animate", metavar="FILE.gif", help="also write an animation")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
+
+
+def _floats(text):
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--torque {text!r}: give numbers in N m, comma-separated") from None
+
+
+def _torque_csv(path, n):
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--torque-csv {path!r}: cannot read it ({exc})") from None
+    if data.shape[1] != n + 1 or data.shape[0] < 2 or np.any(np.diff(data[:, 0]) <= 0):
+        raise UsageError(f"--torque-csv {path!r}: need a header row, then rows of t, tau1.."
+                         f"tau{n} with increasing t (found {data.shape[1]} columns)")
+    return data[:, 0], data[:, 1:]
+
+
+def run(args) -> int:
+    """Simulate and write the CSV (and figures)."""
+    for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
+        if path and path != "none":
+            check_output_path(path, opt)
+    arm, model = build_model(args)
+    angles = np.zeros(model.n_joints) if args.theta0 is None else args.theta0
+    x0 = np.zeros(model.nx)
+    x0[model.joint_indices] = model.angles_to_q(angles)[model.joint_indices]
+    torque, hold = None, "zoh"
+    if args.torque is not None:
+        torque = args.torque
+    elif args.torque_csv:
+        torque, hold = _torque_csv(args.torque_csv, model.n_joints), "linear"
+    res = simulate(model, args.t_final, x0=x0, torque=torque, hold=hold,
+                   output_dt=args.output_dt, method=args.method, rtol=args.rtol)
+    res.to_csv(args.out)
+    if args.plot and args.plot != "none":
+        _figure(res, args.plot)
+    if args.animate:
+        res.animate(args.animate)
+    report = res.summary()
+    undamped = all(l.damping == 0 and l.joint_friction == 0 for l in arm.links)
+    if not (undamped and torque is None):
+        report["energy_drift"] = None
+    if args.json:
+        print_json(report)
+    else:
+        print(f"{arm.name}: {res.message}; {res.steps} steps in {res.wall_time:.2f} s; "
+              f"max tip deflection {1e3 * res.max_tip_deflection:.3f} mm; wrote {args.out}"
+              + (f" and {args.plot}" if args.plot and args.plot != "none" else ""))
+    return 0 if res.success else 1
+
+
+def _figure(res, path):
+    """History and deflected shapes side by side, like the paper's figures."""
+    from matplotlib.figure import Figure
+    from ..plots import plot_result, plot_shapes
+    fig_a = plot_result(res)
+    fig_b = plot_shapes(res)
+    fig = Figure(figsize=(14, 6))
+    for k, src in enumerate((fig_a, fig_b)):
+        src.canvas.draw()
+        img = np.asarray(src.canvas.buffer_rgba())
+        ax = fig.add_subplot(1, 2, k + 1)
+        ax.imshow(img)
+        ax.axis("off")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")

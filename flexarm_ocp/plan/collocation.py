@@ -1,0 +1,314 @@
+"""Direct collocation of a second-order implicit system, solved by IPOPT through CasADi.
+
+The system is M(q) a + f(q, q̇) − B τ = 0 with the accelerations a as algebraic variables
+(DESIGN §6).  Per interval k of length h = T/N the differential state is X = (q, q̇, τ) — the
+torque is a state driven by its rate u (piecewise constant), so planned torques are continuous
+and piecewise linear, and ∫τ̇² and torque-rate limits are direct — or X = (q, q̇) with a
+piecewise-constant τ (used for the rigid-arm minimum-time bound, whose optimum is bang-bang).
+
+Collocation with the points 0 = c₀ < c₁ < … < c_d ≤ 1 (Radau IIA — stiffly accurate, L-stable,
+so unresolved stiff modes are damped rather than amplified — or Gauss-Legendre):
+
+    Σ_j C[j, r] X_{k,j} = h F(X_{k,r}, a_{k,r}, u_k),   R(q_{k,r}, q̇_{k,r}, a_{k,r}, τ_{k,r}) = 0,
+    X_{k+1} = Σ_j D[j] X_{k,j},
+
+with C the derivative matrix of the Lagrange basis and D its end values.  Every variable is
+scaled by its natural size and every constraint row by its natural magnitude, so IPOPT sees
+numbers of order one whatever the arm.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+
+def collocation_matrices(degree, scheme):
+    """Collocation points, derivative matrix, end weights and quadrature weights.
+
+    Parameters
+    ----------
+    degree : int
+        Number of collocation points d per interval.
+    scheme : {"radau", "legendre"}
+        Point family.
+
+    Returns
+    -------
+    c : ndarray (d + 1,)
+        Points, c[0] = 0.
+    C : ndarray (d + 1, d + 1)
+        C[j, r] = dL_j/dc at c_r.
+    D : ndarray (d + 1,)
+        L_j(1).
+    W : ndarray (d,)
+        Quadrature weights of the collocation points (exact to degree 2d − 2 for Radau).
+    """
+    c = np.concatenate([[0.0], ca.collocation_points(degree, scheme)])
+    d = degree
+    C = np.zeros((d + 1, d + 1))
+    D = np.zeros(d + 1)
+    for j in range(d + 1):
+        p = np.poly1d([1.0])
+        for r in range(d + 1):
+            if r != j:
+                p *= np.poly1d([1.0, -c[r]]) / (c[j] - c[r])
+        D[j] = p(1.0)
+        dp = np.polyder(p)
+        C[j] = dp(c)
+    W = np.zeros(d)
+    for j in range(1, d + 1):
+        p = np.poly1d([1.0])
+        for r in range(1, d + 1):
+            if r != j:
+                p *= np.poly1d([1.0, -c[r]]) / (c[j] - c[r])
+        P = np.polyint(p)
+        W[j - 1] = P(1.0) - P(0.0)
+    return c, C, D, W
+
+
+@dataclass
+class System:
+    """What the transcription needs to know about the dynamics.
+
+    Attributes
+    ----------
+    nq, nu : int
+        Coordinates and torques.
+    residual : casadi.Function
+        (q, dq, a, tau) -> M a + f − B tau, SX inside.
+    tip : casadi.Function or None
+        q -> tip elastic deflection (for the ∫ tip² objective).
+    """
+
+    nq: int
+    nu: int
+    residual: ca.Function
+    tip: ca.Function | None = None
+
+
+@dataclass
+class Scales:
+    """Natural sizes of the variables and of the residual rows (physical = scale × scaled)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    a: np.ndarray
+    tau: np.ndarray
+    u: np.ndarray
+    residual: np.ndarray
+    T: float
+
+
+@dataclass
+class Settings:
+    """Transcription and objective settings (see :func:`flexarm_ocp.plan.plan`)."""
+
+    intervals: int = 100
+    degree: int = 3
+    scheme: str = "radau"
+    torque_state: bool = True
+    free_time: bool = False
+    w_time: float = 0.0
+    w_effort: float = 1.0
+    w_rate: float = 1e-4
+    w_tip: float = 0.0
+    w_elastic: float = 0.0
+    elastic: np.ndarray = None   # indices of the elastic coordinates (for w_elastic)
+    T_ref: float = 1.0
+    tau_ref: np.ndarray = None
+    tip_ref: float = 1.0
+    T_bounds: tuple = (0.0, np.inf)
+
+
+@dataclass
+class Layout:
+    """Where each piece of the decision vector sits (in scaled units)."""
+
+    n: int
+    X: list = field(default_factory=list)   # (N+1) slices of boundary states
+    Xc: list = field(default_factory=list)  # N lists of d slices
+    A: list = field(default_factory=list)   # N lists of d slices
+    U: list = field(default_factory=list)   # N slices
+    T: slice | None = None
+
+
+class Transcription:
+    """The collocation NLP of one system, built once and solvable many times.
+
+    Parameters
+    ----------
+    system : System
+        Dynamics.
+    scales : Scales
+        Variable and residual scales.
+    settings : Settings
+        Grid and objective.
+    """
+
+    def __init__(self, system, scales, settings):
+        self.system, self.scales, self.settings = system, scales, settings
+        s = settings
+        self.c, self.C, self.D, self.W = collocation_matrices(s.degree, s.scheme)
+        nq, nu = system.nq, system.nu
+        self.nxs = 2 * nq + (nu if s.torque_state else 0)
+        self._build()
+
+    # ---------------------------------------------------------------- helpers
+    def state_scale(self):
+        sc = self.scales
+        parts = [sc.q, sc.dq] + ([sc.tau] if self.settings.torque_state else [])
+        return np.concatenate(parts)
+
+    def _interval_function(self):
+        """One interval's constraints and cost, in scaled variables."""
+        sys_, sc, s = self.system, self.scales, self.settings
+        nq, nu, d, nxs = sys_.nq, sys_.nu, s.degree, self.nxs
+        xs_scale = self.state_scale()
+        X0 = ca.SX.sym("X0", nxs)
+        Xc = ca.SX.sym("Xc", nxs, d)
+        Ac = ca.SX.sym("Ac", nq, d)
+        U = ca.SX.sym("U", nu)
+        T = ca.SX.sym("T")
+        h = T * sc.T / s.intervals
+        Xall = [X0 * xs_scale] + [Xc[:, j] * xs_scale for j in range(d)]
+        u = U * (sc.u if s.torque_state else sc.tau)
+        g_col, g_dyn = [], []
+        cost = 0
+        tau_ref = s.tau_ref
+        for r in range(1, d + 1):
+            xr = Xall[r]
+            q, dq = xr[:nq], xr[nq:2 * nq]
+            tau = xr[2 * nq:] if s.torque_state else u
+            a = Ac[:, r - 1] * sc.a
+            deriv = sum(self.C[j, r] * Xall[j] for j in range(d + 1))
+            rhs = ca.vertcat(dq, a, u) if s.torque_state else ca.vertcat(dq, a)
+            g_col.append((deriv - h * rhs) / (xs_scale * sc.T / s.intervals))
+            g_dyn.append(sys_.residual(q, dq, a, tau) / sc.residual)
+            L = s.w_effort * ca.sumsqr(tau / tau_ref)
+            if s.torque_state:
+                L += s.w_rate * ca.sumsqr(u * s.T_ref / tau_ref)
+            if s.w_elastic > 0 and s.elastic is not None and len(s.elastic):
+                # regularisation: mean square of the scaled elastic coordinates and rates
+                e = list(s.elastic)
+                L += s.w_elastic * (ca.sumsqr(xr[e] / sc.q[e])
+                                    + ca.sumsqr(dq[e] / sc.dq[e])) / len(e)
+            if s.w_tip > 0 and sys_.tip is not None:
+                L += s.w_tip * (sys_.tip(q) / s.tip_ref) ** 2
+            cost += self.W[r - 1] * h * L / s.T_ref
+        X_end = sum(self.D[j] * Xall[j] for j in range(d + 1)) / xs_scale
+        return ca.Function("interval", [X0, Xc, Ac, U, T],
+                           [ca.vertcat(*g_col), ca.vertcat(*g_dyn), X_end, cost])
+
+    # ------------------------------------------------------------------ build
+    def _build(self):
+        s = self.settings
+        N, d, nq, nu, nxs = s.intervals, s.degree, self.system.nq, self.system.nu, self.nxs
+        n_int = nxs * d + nq * d + nu
+        n = (N + 1) * nxs + N * n_int + 1
+        w = ca.MX.sym("w", n)
+        lay = Layout(n=n)
+        k = 0
+        for i in range(N + 1):
+            lay.X.append(slice(k, k + nxs))
+            k += nxs
+        for i in range(N):
+            lay.Xc.append(slice(k, k + nxs * d))
+            k += nxs * d
+            lay.A.append(slice(k, k + nq * d))
+            k += nq * d
+            lay.U.append(slice(k, k + nu))
+            k += nu
+        lay.T = slice(k, k + 1)
+        self.layout = lay
+        F = self._interval_function().map(N)
+        X0 = ca.horzcat(*[w[lay.X[i]] for i in range(N)])
+        XN = ca.horzcat(*[w[lay.X[i + 1]] for i in range(N)])
+        Xc = ca.horzcat(*[ca.reshape(w[lay.Xc[i]], nxs, d) for i in range(N)])
+        Ac = ca.horzcat(*[ca.reshape(w[lay.A[i]], nq, d) for i in range(N)])
+        U = ca.horzcat(*[w[lay.U[i]] for i in range(N)])
+        T = w[lay.T]
+        g_col, g_dyn, X_end, cost = F(X0, Xc, Ac, U, ca.repmat(T, 1, N))
+        g = [ca.vec(g_col), ca.vec(g_dyn), ca.vec(X_end - XN)]
+        J = ca.sum2(cost)
+        if s.free_time:
+            J += s.w_time * T * self.scales.T / s.T_ref
+        self.w = w
+        self.J = J
+        self.g = ca.vertcat(*g)
+        self.ng = self.g.shape[0]
+
+    def solver(self, opts=None):
+        """Create (once) the IPOPT solver of this NLP.
+
+        Parameters
+        ----------
+        opts : dict, optional
+            Extra options for ``casadi.nlpsol``.
+
+        Returns
+        -------
+        casadi.Function
+        """
+        opts = dict(opts or {})
+        key = repr(sorted(opts.items()))
+        cache = getattr(self, "_solvers", {})
+        if key not in cache:
+            base = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                    "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-8,
+                    "ipopt.max_iter": 1000, "ipopt.mu_strategy": "adaptive",
+                    # the NLP is scaled by construction; MUMPS's own row/column scaling and
+                    # permutation make its KKT solves inaccurate here (IPOPT then stalls
+                    # with inertia corrections), so they are switched off
+                    "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+            base.update(opts)
+            cache[key] = ca.nlpsol("plan", "ipopt", {"x": self.w, "f": self.J, "g": self.g},
+                                   base)
+            self._solvers = cache
+        return cache[key]
+
+    # ------------------------------------------------------------- unpacking
+    def time_grid(self, T):
+        """Times of interval boundaries (N+1,) and of collocation points (N, d)."""
+        N = self.settings.intervals
+        h = T / N
+        tb = np.arange(N + 1) * h
+        tc = tb[:-1, None] + h * self.c[None, 1:]
+        return tb, tc
+
+    def unpack(self, wopt):
+        """Split a (scaled) solution vector into physical arrays.
+
+        Returns
+        -------
+        dict
+            T, X (N+1, nxs), Xc (N, d, nxs), A (N, d, nq), U (N, nu), all physical.
+        """
+        lay, s = self.layout, self.settings
+        N, d, nq, nxs = s.intervals, s.degree, self.system.nq, self.nxs
+        w = np.asarray(wopt, dtype=float).ravel()
+        xs = self.state_scale()
+        X = np.array([w[lay.X[i]] for i in range(N + 1)]) * xs
+        Xc = np.array([w[lay.Xc[i]].reshape(d, nxs) for i in range(N)]) * xs
+        A = np.array([w[lay.A[i]].reshape(d, nq) for i in range(N)]) * self.scales.a
+        uscale = self.scales.u if s.torque_state else self.scales.tau
+        U = np.array([w[lay.U[i]] for i in range(N)]) * uscale
+        T = float(w[lay.T][0]) * self.scales.T
+        return {"T": T, "X": X, "Xc": Xc, "A": A, "U": U}
+
+    def pack(self, T, X, Xc, A, U):
+        """Inverse of :meth:`unpack`: physical arrays to a scaled decision vector."""
+        lay, s = self.layout, self.settings
+        N = s.intervals
+        w = np.zeros(lay.n)
+        xs = self.state_scale()
+        uscale = self.scales.u if s.torque_state else self.scales.tau
+        for i in range(N + 1):
+            w[lay.X[i]] = X[i] / xs
+        for i in range(N):
+            w[lay.Xc[i]] = (Xc[i] / xs).ravel()
+            w[lay.A[i]] = (A[i] / self.scales.a).ravel()
+            w[lay.U[i]] = U[i] / uscale
+        w[lay.T] = T / self.scales.T
+        return w

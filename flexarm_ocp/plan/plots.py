@@ -1,0 +1,60 @@
+"""Figure of a plan: angles, torques and tip deflection against the rigid plan's replay."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def plot_plan(plan, path=None):
+    """Draw a plan (and its verification replays when available).
+
+    Parameters
+    ----------
+    plan : PlanResult
+        The plan.
+    path : str, optional
+        Save the figure there (atomically) when given.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from ..results import atomic_path
+    t, x, tau = plan.fine_grid()
+    j = plan.model.joint_indices
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    for i, col in enumerate(j):
+        ax[0].plot(t, np.degrees(x[:, col]), label=f"θ{i + 1} plan")
+        ax[1].plot(t, tau[:, i], label=f"τ{i + 1} plan")
+    rb = getattr(plan, "rigid_plan", None)
+    if rb is not None:
+        for i in range(len(j)):
+            ax[1].plot(rb["t_knots"], rb["tau_knots"][:, i], "--", label=f"τ{i + 1} rigid plan")
+    for rep, name, style in ((plan.replay, "flexible plan", "-"),
+                             (plan.rigid_replay, "rigid plan", "--")):
+        if rep is not None:
+            sim = rep.simulation
+            ax[2].plot(sim.t, 1e3 * sim.tip_deflection, style,
+                       label=f"{name} replayed ({rep.hold_mode} after T)")
+    ax[2].axvline(plan.duration, color="k", lw=0.8)
+    ax[0].set_ylabel("joint angle (deg)")
+    ax[1].set_ylabel("torque (N m)")
+    ax[2].set_ylabel("tip deflection (mm)")
+    ax[2].set_xlabel("time (s)")
+    title = f"{plan.model.arm.name}: {plan.duration:.3g} s move"
+    if plan.vibration_ratio:
+        title += (f" — residual vibration {1e3 * plan.residual_vibration:.3g} mm vs "
+                  f"{1e3 * plan.rigid_residual_vibration:.3g} mm rigid "
+                  f"({plan.vibration_ratio:.0f}x less)")
+    ax[0].set_title(title, fontsize=10)
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    if path is not None:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=str(path).rsplit(".", 1)[-1])
+    return fig

@@ -1,0 +1,152 @@
+"""Bounds, initial guess and IPOPT solve of a :class:`~.collocation.Transcription`."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Transcription
+
+
+class _Progress(ca.Callback):
+    """IPOPT iteration callback: reports (iteration, objective, constraint violation)."""
+
+    def __init__(self, nx, ng, lbg, ubg, report):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.report = nx, ng, report
+        self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
+        self.iteration = 0
+        self.construct("plan_progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n in ("f",):
+            return ca.Sparsity.dense(1)
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[2]).ravel()
+        viol = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
+        self.report(self.iteration, float(arg[1]), viol)
+        self.iteration += 1
+        return [0]
+
+
+@dataclass
+class Outcome:
+    """What one IPOPT solve returned."""
+
+    transcription: Transcription
+    w: np.ndarray
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    sol: dict
+    success: bool
+    status: str
+    iterations: int
+    build_time: float
+    solve_time: float
+    objective: float
+    max_violation: float
+
+
+def solve(tr, start_state, end_fixed, state_lo, state_hi, u_lo, u_hi, T_bounds, guess,
+          warm=None, progress=None, max_iter=1000, build_time=0.0):
+    """Solve the transcription with IPOPT.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The NLP.
+    start_state : ndarray (nxs,)
+        Fixed initial state (physical).
+    end_fixed : dict
+        {index: value} of final-state entries to fix (physical); others free within bounds.
+    state_lo, state_hi : ndarray (nxs,)
+        Path bounds of the state (physical).
+    u_lo, u_hi : ndarray (nu,)
+        Bounds of the piecewise-constant input (torque rate, or torque).
+    T_bounds : (float, float)
+        Duration bounds; equal values fix the duration.
+    guess : dict
+        Physical initial guess (``T, X, Xc, A, U`` as in :meth:`Transcription.unpack`).
+    warm : Outcome, optional
+        An earlier solve of the same transcription: its multipliers warm-start IPOPT.
+    progress : callable, optional
+        ``progress(iteration, objective, violation)`` after each IPOPT iteration.
+    max_iter : int
+        IPOPT iteration limit.
+    build_time : float
+        Time already spent building (reported).
+
+    Returns
+    -------
+    Outcome
+    """
+    t0 = time.perf_counter()
+    lay, s = tr.layout, tr.settings
+    xs = tr.state_scale()
+    us = tr.scales.u if s.torque_state else tr.scales.tau
+    lbx = np.full(lay.n, -np.inf)
+    ubx = np.full(lay.n, np.inf)
+    for i, sl in enumerate(lay.X):
+        lo, hi = state_lo / xs, state_hi / xs
+        if i == 0:
+            lo = hi = start_state / xs
+        elif i == len(lay.X) - 1:
+            lo, hi = lo.copy(), hi.copy()
+            for k, v in end_fixed.items():
+                lo[k] = hi[k] = v / xs[k]
+        lbx[sl], ubx[sl] = lo, hi
+    for sl in lay.Xc:
+        lbx[sl] = np.tile(state_lo / xs, s.degree)
+        ubx[sl] = np.tile(state_hi / xs, s.degree)
+    for sl in lay.U:
+        lbx[sl], ubx[sl] = u_lo / us, u_hi / us
+    lbx[lay.T], ubx[lay.T] = T_bounds[0] / tr.scales.T, T_bounds[1] / tr.scales.T
+    lbg = np.zeros(tr.ng)
+    ubg = np.zeros(tr.ng)
+    w0 = np.clip(tr.pack(**guess), lbx, ubx)
+    opts = {"ipopt.max_iter": int(max_iter)}
+    cb = None
+    if progress is not None:
+        cb = _Progress(lay.n, tr.ng, lbg, ubg, progress)
+        opts["iteration_callback"] = cb
+    args = dict(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if warm is not None:
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4})
+        args.update(lam_x0=warm.lam_x, lam_g0=warm.lam_g)
+    solver = tr.solver(opts)
+    t1 = time.perf_counter()
+    res = solver(**args)
+    t2 = time.perf_counter()
+    stats = solver.stats()
+    w = np.array(res["x"]).ravel()
+    g = np.array(res["g"]).ravel()
+    viol = float(np.max(np.abs(g), initial=0.0))
+    status = stats.get("return_status", "unknown")
+    return Outcome(transcription=tr, w=w, lam_x=np.array(res["lam_x"]).ravel(),
+                   lam_g=np.array(res["lam_g"]).ravel(), sol=tr.unpack(w),
+                   success=bool(stats.get("success", False)), status=status,
+                   iterations=int(stats.get("iter_count", 0)),
+                   build_time=build_time + (t1 - t0), solve_time=t2 - t1,
+                   objective=float(res["f"]), max_violation=viol)

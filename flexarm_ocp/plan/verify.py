@@ -1,0 +1,140 @@
+"""Built-in verification of a plan: open-loop replay on a finer model.
+
+The planned torques (continuous, piecewise linear on the interval grid, so a linear hold
+reproduces them exactly) drive a model with twice the elements per link and geometric
+stiffening on.  After the motion the final torque is held for ``hold`` seconds.  When the goal
+is an unstable equilibrium under constant torque (e.g. a link balanced upright under gravity)
+the joints are locked instead during the hold — as a servo would hold them — since an
+open-loop hold would fall over and say nothing about vibration.
+
+Figures: residual vibration = peak |w_tip(t) − w_tip*| over [T, T + hold], with w_tip* the
+static tip deflection at the goal; tracking error = peak |θ(t) − θ_plan(t)| over [0, T];
+final tip error = |tip(T) − tip*| (position, m).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from ..model import FlexibleArmModel
+
+
+@dataclass
+class Replay:
+    """Result of replaying one plan."""
+
+    simulation: object            # SimulationResult over [0, T + hold]
+    residual_vibration: float
+    tracking_error: float
+    final_tip_error: float
+    hold_mode: str                # "torque" or "locked joints"
+    success: bool
+    message: str
+
+
+def fine_model(model, start=None):
+    """The verification model: twice the elements per link, geometric stiffening on.
+
+    The stiffening terms are kept to second order in the elastic coordinates (see
+    :mod:`flexarm_ocp.model`); for a link with almost no hub inertia sagging by several
+    percent of its length that truncation can make M(q) indefinite at the start (the dropped
+    quartic terms are what keeps T positive there).  Then the finer model without stiffening
+    is used, and ``note`` says so.
+
+    Returns
+    -------
+    model : FlexibleArmModel
+    note : str
+        Empty, or why stiffening is off.
+    """
+    arm = model.arm.with_elements([2 * n for n in model.arm.n_elements])
+    fine = FlexibleArmModel(arm, geometric_stiffening=True)
+    q0 = fine.static_equilibrium(start).q
+    M = np.array(ca.Function("M", [fine.q], [fine.mass_matrix])(q0))
+    if np.linalg.eigvalsh(0.5 * (M + M.T))[0] > 0:
+        return fine, ""
+    return (FlexibleArmModel(arm), "stiffening off in the replay: the second-order "
+            "stiffening terms make M(q) indefinite at this sagged start")
+
+
+def _unstable_under_constant_torque(model, q_eq):
+    from ..modes import _hessians
+    M, K, _ = (np.array(m) for m in _hessians(model)(q_eq))
+    lam = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (M + M.T), eigvals_only=True)
+    return bool(lam[0] < -1e-9 * max(1.0, abs(lam[-1])))
+
+
+def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_dt=None):
+    """Replay torques open-loop on ``fine`` and measure what is left.
+
+    Parameters
+    ----------
+    fine : FlexibleArmModel
+        Verification model.
+    t_knots, tau_knots : ndarray
+        Torque samples (linear hold) over [0, T].
+    start, goal : ndarray
+        Joint angles.
+    plan_angles : callable
+        t -> planned joint angles (for the tracking error).
+    hold : float
+        Seconds after T.
+    output_dt : float, optional
+        Output step of the replay (default T/1000, at most 2 ms).
+
+    Returns
+    -------
+    Replay
+    """
+    from ..simulate import simulate
+    T = float(t_knots[-1])
+    dt = output_dt or min(2e-3, T / 1000)
+    eq_g = fine.static_equilibrium(goal)
+    tip_eq = float(fine.tip(eq_g.x)[2])
+    pos_eq = np.array(fine.tip(eq_g.x)[0]).ravel()
+    times = np.append(t_knots, T + hold + 1.0)
+    vals = np.vstack([tau_knots, tau_knots[-1]])
+    lock = _unstable_under_constant_torque(fine, eq_g.q)
+    if not lock:
+        sim = simulate(fine, T + hold, x0=start, torque=(times, vals), hold="linear",
+                       output_dt=dt)
+    else:
+        first = simulate(fine, T, x0=start, torque=(times, vals), hold="linear", output_dt=dt)
+        sim = first
+        if first.success:
+            th_T = first.x[-1, fine.joint_indices].copy()
+            zero = np.zeros(fine.n_joints)
+            second = simulate(fine, hold, x0=first.x[-1],
+                              joint_motion=lambda t: (th_T, zero, zero), output_dt=dt)
+            sim = _concatenate(first, second, T)
+    t = sim.t
+    during = t <= T + 1e-12
+    after = t >= T - 1e-12
+    theta = sim.x[:, fine.joint_indices]
+    ref = np.array([plan_angles(tt) for tt in t[during]])
+    tracking = float(np.max(np.abs(theta[during] - ref))) if during.any() else np.nan
+    resid = float(np.max(np.abs(sim.tip_deflection[after] - tip_eq))) if after.any() else np.inf
+    kT = int(np.argmin(np.abs(t - T)))
+    final_err = float(np.linalg.norm(sim.tip_position[kT] - pos_eq))
+    ok = bool(sim.success) and t[-1] >= T + hold - 1e-6
+    return Replay(simulation=sim, residual_vibration=resid if ok else np.inf,
+                  tracking_error=tracking, final_tip_error=final_err,
+                  hold_mode="locked joints" if lock else "torque", success=ok,
+                  message=getattr(sim, "message", ""))
+
+
+def _concatenate(first, second, T):
+    """Join two simulation results end to end (the second starting at T)."""
+    from ..results import SimulationResult
+    return SimulationResult(
+        np.concatenate([first.t, second.t[1:] + T]), np.vstack([first.x, second.x[1:]]),
+        np.vstack([first.tau, second.tau[1:]]),
+        np.vstack([first.tip_position, second.tip_position[1:]]),
+        np.concatenate([first.tip_deflection, second.tip_deflection[1:]]),
+        np.vstack([first.energies, second.energies[1:]]), first.state_names,
+        first.input_names, first.joint_indices, success=second.success,
+        message=second.message, wall_time=first.wall_time + second.wall_time,
+        steps=first.steps + second.steps, model=first.model)
