@@ -5,7 +5,7 @@ Formulation (see :mod:`.collocation` for the transcription):
 * the arm is planned in modal coordinates (:func:`.systems.planning_model`);
 * start: the static equilibrium at the start angles, at rest, holding torque;
 * end: the goal angles, every joint rate zero, and every *resolved* mode — one whose clamped
-  frequency ω_k satisfies ω_k h ≤ π/2 on the collocation grid (h = T/N), at least the first of
+  frequency ω_k satisfies ω_k h ≤ π on the collocation grid (h = T/N), at least the first of
   each link — at its static equilibrium with zero rate, and the holding torque of the goal.
   Modes the grid cannot resolve respond quasi-statically; constraining them as well makes the
   terminal conditions nearly redundant (the ill-conditioning reported for naive
@@ -277,7 +277,7 @@ def _flexible_boundaries(pm, req, eq_s, eq_g, T):
         omega = np.sqrt(np.maximum(np.diag(lm.K), 0.0))
         idx = np.arange(nq)[sl]
         for k, (col, om) in enumerate(zip(idx, omega)):
-            if k == 0 or om * h <= np.pi / 2:
+            if k == 0 or om * h <= np.pi:
                 end[col] = eq_g.q[col]
                 end[nq + col] = 0.0
                 constrained.append(int(col))

@@ -19,13 +19,14 @@ from ..model import FlexibleArmModel
 from .collocation import System
 
 
-def resolved_modes(model, h):
-    """Per link, how many clamped modes the collocation grid resolves: ω_k h ≤ π/2 (≥ 1)."""
+def resolved_modes(model, h, limit=np.pi, minimum=1):
+    """Per link, the clamped modes the grid can carry: ω_k h ≤ ``limit``, at least ``minimum``
+    (or all the link has)."""
     from ..reduction import clamped_link_modes, outboard_load
     counts = []
     for i, lm in enumerate(model.full_links):
         omega, _ = clamped_link_modes(lm, outboard_load(model.arm, i))
-        counts.append(int(max(1, np.sum(omega * h <= np.pi / 2))))
+        counts.append(int(min(omega.size, max(minimum, np.sum(omega * h <= limit)))))
     return counts
 
 
@@ -41,7 +42,11 @@ def planning_model(model, plan_modes="auto", h=None):
         clamped modes (of the user's finite-element discretisation) that the grid resolves,
         ω_k h ≤ π/2 — the others cannot be represented by the collocation polynomials and
         respond quasi-statically with amplitudes ~1/ω_k²; "all" keeps every mode (the full
-        model in an exact change of variables); an int keeps that many per link.
+        model in an exact change of variables); an int keeps that many per link.  "auto"
+        keeps the modes with ω_k h ≤ π (at least one per link) — the same modes the terminal
+        rest conditions constrain.  Dropping modes loses their quasi-static share of the
+        deflection: about 1.3 % of the static sag with one mode on the seed arm, 0.03 % with
+        three (N = 100 keeps three there).
     h : float, optional
         Interval length, needed for "auto".
 

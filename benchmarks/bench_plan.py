@@ -1,0 +1,48 @@
+"""Planning solve time and iterations (issue 6 targets), without the replay verification.
+
+Targets: seed arm, 8 elements, N = 100, 90° in 1 s: solve < 2 s with the full FE model and
+< 0.5 s with --modes 2; two-link arm, 4 elements per link: < 5 s.
+Run: ``python benchmarks/bench_plan.py``.
+"""
+import numpy as np
+
+import flexarm_ocp as fa
+from flexarm_ocp.plan import plan, rigid_minimum_time
+from _common import report
+
+
+def case(name, model, goal, duration, plan_modes="auto"):
+    p = plan(model, goal=goal, duration=duration, intervals=100, verify=False,
+             plan_modes=plan_modes)
+    return {"case": name, "planning_modes": p._pm.modes, "success": p.success,
+            "iterations": p.iterations, "build_s": p.build_time, "solve_s": p.solve_time,
+            "total_s": p.total_time}
+
+
+def main():
+    seed = fa.FlexibleArmModel("paper", elements=8)
+    two = fa.FlexibleArmModel("two-link", elements=4)
+    goal2 = np.full(2, np.pi / 2)
+    T2 = 2.0 * rigid_minimum_time(two, goal2)
+    rows = [case("paper 8 el, all modes", seed, np.pi / 2, 1.0, "all"),
+            case("paper 8 el, auto modes", seed, np.pi / 2, 1.0),
+            case("paper 8 el, --modes 2", fa.FlexibleArmModel("paper", elements=8, modes=2),
+                 np.pi / 2, 1.0),
+            case(f"two-link 4 el, auto, T={T2:.2f}", two, goal2, T2)]
+    by = {r["case"]: r for r in rows}
+    targets = [
+        {"what": "paper 8 el full FE model (all modes)", "target": "< 2 s",
+         "measured": f"{by['paper 8 el, all modes']['solve_s']:.2f} s",
+         "met": by["paper 8 el, all modes"]["solve_s"] < 2},
+        {"what": "paper 8 el --modes 2", "target": "< 0.5 s",
+         "measured": f"{by['paper 8 el, --modes 2']['solve_s']:.2f} s",
+         "met": by["paper 8 el, --modes 2"]["solve_s"] < 0.5},
+        {"what": "two-link 4 el", "target": "< 5 s", "measured": f"{rows[-1]['solve_s']:.2f} s",
+         "met": rows[-1]["solve_s"] < 5},
+    ]
+    return report("plan", rows, ["case", "planning_modes", "success", "iterations", "build_s",
+                                 "solve_s", "total_s"], targets)
+
+
+if __name__ == "__main__":
+    main()
