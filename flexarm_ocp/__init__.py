@@ -18,6 +18,7 @@ from .simulate import METHODS, simulate
 from .linear import OUTPUTS, equilibrium, linearize
 from .design import LQGResult, LQRResult, lqg, lqr, pd_controller
 from .controllers import SampledLQGController, StateFeedbackController, step_metrics
+from .plan import PlanInputError, PlanResult, plan, rigid_minimum_time
 
 __version__ = "0.1.0"
 
@@ -28,4 +29,5 @@ __all__ = [
     "simulate", "METHODS", "SimulationResult", "write_trajectory_csv", "read_trajectory_csv",
     "equilibrium", "linearize", "OUTPUTS", "lqr", "lqg", "pd_controller", "LQRResult",
     "LQGResult", "StateFeedbackController", "SampledLQGController", "step_metrics",
+    "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
 ]

@@ -69,3 +69,43 @@ def test_bad_requests_raise_one_line_errors(kwargs, part):
     with pytest.raises(PlanInputError) as info:
         plan(model, verify=False, **kwargs)
     assert part in str(info.value) and "\n" not in str(info.value)
+
+
+def test_seed_arm_headline_residual_vibration_against_rigid_plan():
+    """8 elements, 90 deg in 1 s under gravity, replayed on 16 elements: at least 100x less
+    residual vibration than the rigid arm's plan, joint angles tracked to 1e-3 rad."""
+    model = fa.FlexibleArmModel("paper", elements=8)
+    p = plan(model, goal=np.pi / 2, duration=1.0)
+    assert p.success, p.message
+    assert p.tracking_error < 1e-3
+    assert p.vibration_ratio > 100, p.summary()
+    assert p.final_tip_error < 1e-3
+
+
+def test_minimum_time_respects_rigid_bound_and_saturates():
+    model = fa.FlexibleArmModel("lab-rig", elements=2)
+    p = plan(model, goal=np.pi / 2, free_time=True, intervals=50, verify=False)
+    assert p.success, p.message
+    assert p.duration >= p.rigid_min_time * (1 - 1e-3)
+    saturated = np.mean(np.abs(p.tau_knots[:, 0]) > 0.95 * 0.5)
+    assert saturated > 0.5  # the torque limit is active over most of the motion
+
+
+def test_cli_plan_json_and_exit_codes(tmp_path, capsys):
+    from flexarm_ocp.cli import main
+    out = tmp_path / "plan.csv"
+    code = main(["plan", "--goal", "90deg", "--elements", "2", "--intervals", "40",
+                 "--no-verify", "--json", "--out", str(out)])
+    captured = capsys.readouterr()
+    import json
+    data = json.loads(captured.out)
+    assert code == 0 and data["success"] and out.exists()
+    for key in ("status", "iterations", "build_time_s", "solve_time_s", "duration_s",
+                "max_torque_nm", "residual_vibration_m", "rigid_residual_vibration_m"):
+        assert key in data
+    assert out.read_text().splitlines()[0].startswith("t,theta1,dtheta1")
+    out.write_text("keep")
+    code = main(["plan", "--goal", "90deg", "--duration", "0.1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "minimum time" in err and out.read_text() == "keep"
+    assert len(err.strip().splitlines()) == 1

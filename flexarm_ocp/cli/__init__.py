@@ -12,7 +12,7 @@ import sys
 
 from ..errors import FlexarmError
 from . import modes_cmd, presets_cmd
-from . import lqr_cmd, simulate_cmd
+from . import lqr_cmd, plan_cmd, simulate_cmd
 
 
 class _Parser(argparse.ArgumentParser):
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     presets_cmd.add_parser(sub)
     modes_cmd.add_parser(sub, _arm_argument)
     simulate_cmd.add_parser(sub, _arm_argument)
+    plan_cmd.add_parser(sub, _arm_argument)
     lqr_cmd.add_parser(sub, _arm_argument)
     return parser
 

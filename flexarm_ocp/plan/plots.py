@@ -37,8 +37,13 @@ def plot_plan(plan, path=None):
                              (plan.rigid_replay, "rigid plan", "--")):
         if rep is not None:
             sim = rep.simulation
-            ax[2].plot(sim.t, 1e3 * sim.tip_deflection, style,
-                       label=f"{name} replayed ({rep.hold_mode} after T)")
+            line, = ax[2].plot(sim.t, 1e3 * sim.tip_deflection, style,
+                               label=f"{name} replayed ({rep.hold_mode} after T)")
+            if rep.hold_trace is not None:
+                th, tip = rep.hold_trace
+                static = sim.tip_deflection[-1] - tip[0]
+                ax[2].plot(plan.duration + th, 1e3 * (tip + static), style,
+                           color=line.get_color())
     ax[2].axvline(plan.duration, color="k", lw=0.8)
     ax[0].set_ylabel("joint angle (deg)")
     ax[1].set_ylabel("torque (N m)")

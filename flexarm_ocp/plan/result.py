@@ -220,8 +220,9 @@ class PlanResult:
                 "final_tip_error_m": f(self.final_tip_error),
                 "rigid_min_time_s": f(self.rigid_min_time),
                 "objective": f(self.objective), "message": self.message,
-                "verification": getattr(self, "verification_note", "") or
-                "replayed on twice the elements with geometric stiffening"}
+                "verification": (None if self.replay is None else
+                                 getattr(self, "verification_note", "") or
+                                 "replayed on twice the elements with geometric stiffening")}
 
     def fine_grid(self, dt=None):
         """Times, states and torques sampled every ``dt`` (default T/1000)."""

@@ -4,8 +4,10 @@ The planned torques (continuous, piecewise linear on the interval grid, so a lin
 reproduces them exactly) drive a model with twice the elements per link and geometric
 stiffening on.  After the motion the final torque is held for ``hold`` seconds.  When the goal
 is an unstable equilibrium under constant torque (e.g. a link balanced upright under gravity)
-the joints are locked instead during the hold — as a servo would hold them — since an
-open-loop hold would fall over and say nothing about vibration.
+the joints are locked instead during the hold — as a brake or a stiff servo would hold them —
+since an open-loop hold would fall over and say nothing about vibration; the locked arm's
+free vibration is then computed exactly from its clamped modes (small-vibration theory about
+the goal's static equilibrium) instead of being integrated.
 
 Figures: residual vibration = peak |w_tip(t) − w_tip*| over [T, T + hold], with w_tip* the
 static tip deflection at the goal; tracking error = peak |θ(t) − θ_plan(t)| over [0, T];
@@ -33,6 +35,7 @@ class Replay:
     hold_mode: str                # "torque" or "locked joints"
     success: bool
     message: str
+    hold_trace: tuple | None = None  # (t, tip − static) after T when the joints are locked
 
 
 def fine_model(model, start=None):
@@ -108,32 +111,67 @@ def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_
     times = np.append(t_knots, T + hold + 1.0)
     vals = np.vstack([tau_knots, tau_knots[-1]])
     lock = _unstable_under_constant_torque(fine, eq_g.q)
+    hold_trace = None
     if not lock:
         sim = simulate(fine, T + hold, x0=start, torque=(times, vals), hold="linear",
                        output_dt=dt)
     else:
-        first = simulate(fine, T, x0=start, torque=(times, vals), hold="linear", output_dt=dt)
-        sim = first
-        if first.success:
-            th_T = first.x[-1, fine.joint_indices].copy()
-            zero = np.zeros(fine.n_joints)
-            second = simulate(fine, hold, x0=first.x[-1],
-                              joint_motion=lambda t: (th_T, zero, zero), output_dt=dt)
-            sim = _concatenate(first, second, T)
+        sim = simulate(fine, T, x0=start, torque=(times, vals), hold="linear", output_dt=dt)
+        if sim.success:
+            hold_trace = _locked_free_vibration(fine, sim.x[-1], eq_g, hold, dt)
     t = sim.t
     during = t <= T + 1e-12
     after = t >= T - 1e-12
     theta = sim.x[:, fine.joint_indices]
     ref = np.array([plan_angles(tt) for tt in t[during]])
     tracking = float(np.max(np.abs(theta[during] - ref))) if during.any() else np.nan
-    resid = float(np.max(np.abs(sim.tip_deflection[after] - tip_eq))) if after.any() else np.inf
+    if hold_trace is not None:
+        resid = float(np.max(np.abs(hold_trace[1])))
+    else:
+        resid = float(np.max(np.abs(sim.tip_deflection[after] - tip_eq))) if after.any() \
+            else np.inf
     kT = int(np.argmin(np.abs(t - T)))
     final_err = float(np.linalg.norm(sim.tip_position[kT] - pos_eq))
-    ok = bool(sim.success) and t[-1] >= T + hold - 1e-6
+    ok = bool(sim.success) and (hold_trace is not None or t[-1] >= T + hold - 1e-6)
     return Replay(simulation=sim, residual_vibration=resid if ok else np.inf,
                   tracking_error=tracking, final_tip_error=final_err,
                   hold_mode="locked joints" if lock else "torque", success=ok,
-                  message=getattr(sim, "message", ""))
+                  message=getattr(sim, "message", ""), hold_trace=hold_trace)
+
+
+def _locked_free_vibration(fine, xT, eq_g, hold, dt):
+    """Tip vibration after T with the joints locked, from the clamped modes (exact, linear).
+
+    The elastic state at T relative to the goal's static equilibrium is expanded in the
+    mass-normalised clamped modes φ_k (joint entries zero): η_k = φ_kᵀ M δq, η̇_k = φ_kᵀ M δq̇,
+    and the tip deflection is Σ_k c·φ_k (η_k cos ω_k t + η̇_k/ω_k sin ω_k t).  The lock stops
+    the joints impulsively, keeping the elastic generalized momentum.
+
+    Returns
+    -------
+    (t, tip) : ndarrays over [T, T + hold] (t from 0), tip relative to the static value.
+    """
+    nq = fine.nq
+    modal = fine.modal_analysis(clamped=True, angles=eq_g.angles)
+    M = np.array(ca.Function("M", [fine.q], [fine.mass_matrix])(eq_g.q))
+    el = np.setdiff1d(np.arange(nq), fine.joint_indices)
+    dq = np.zeros(nq)
+    dv = np.zeros(nq)
+    dq[el] = xT[:nq][el] - eq_g.q[el]
+    # locking is an impulsive constraint: the elastic momentum M_ee v_e + M_ej θ̇ is kept, so
+    # the elastic rates take over the joint rates' share of the motion (important for light
+    # hubs, where a joint rotation and an opposite deflection nearly cancel)
+    j = fine.joint_indices
+    dv[el] = xT[nq:][el] + np.linalg.solve(M[np.ix_(el, el)], M[np.ix_(el, j)] @ xT[nq:][j])
+    Phi, w = modal.shapes, modal.frequencies
+    eta, deta = Phi.T @ M @ dq, Phi.T @ M @ dv
+    c = np.zeros(nq)
+    last = fine.elastic_slices[-1]
+    c[last] = fine.links[-1].tip_w
+    cphi = c @ Phi
+    t = np.arange(0.0, hold + dt / 2, dt)
+    tip = (np.cos(np.outer(t, w)) * eta + np.sin(np.outer(t, w)) * deta / w) @ cphi
+    return t, tip
 
 
 def _concatenate(first, second, T):

@@ -1,0 +1,80 @@
+"""``flexarm plan``: a rest-to-rest motion that leaves the tip still."""
+from __future__ import annotations
+
+import sys
+
+from ..plan import plan
+from .common import (add_model_options, build_model, check_output_path, parse_angles,
+                     positive_float, positive_int, print_json)
+
+
+def add_parser(sub, arm_argument):
+    """Register the ``plan`` subcommand."""
+    p = sub.add_parser("plan", help="plan a fast rest-to-rest move with no residual vibration")
+    arm_argument(p)
+    p.add_argument("--goal", type=parse_angles, required=True, metavar="ANGLES",
+                   help="goal joint angles, e.g. 90deg or 90deg,-30deg")
+    p.add_argument("--start", type=parse_angles, metavar="ANGLES",
+                   help="start joint angles (default 0)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--duration", type=positive_float("--duration"), metavar="S",
+                   help="duration in s (default 1)")
+    g.add_argument("--free-time", action="store_true", help="minimum time")
+    p.add_argument("--torque-limit", type=_limits, metavar="NM",
+                   help="torque limit(s) in N m (default: the arm file's)")
+    p.add_argument("--intervals", type=positive_int("--intervals"), default=100, metavar="N")
+    p.add_argument("--degree", type=positive_int("--degree"), default=3, metavar="D")
+    add_model_options(p)
+    p.add_argument("--no-verify", action="store_true",
+                   help="skip the replay on the finer model and the rigid baseline")
+    p.add_argument("--out", default="plan.csv", metavar="FILE.csv",
+                   help="CSV of the plan on a fine grid (default plan.csv)")
+    p.add_argument("--plot", metavar="FILE.png", help="figure of the plan and its replays")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(run=run)
+
+
+def _limits(text):
+    from .common import UsageError
+    try:
+        vals = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UsageError(f"--torque-limit {text!r}: give N m values, comma-separated") from None
+    return vals[0] if len(vals) == 1 else vals
+
+
+def run(args) -> int:
+    """Plan, report, and write the files (only when the plan converged)."""
+    for opt, path in (("--out", args.out), ("--plot", args.plot)):
+        if path:
+            check_output_path(path, opt)
+    arm, model = build_model(args)
+    progress = None
+    if not (args.quiet or args.json):
+        def progress(it, obj, viol):
+            print(f"  iter {it:4d}  objective {obj:.6e}  infeasibility {viol:.2e}",
+                  file=sys.stderr)
+    duration = None if args.free_time else (args.duration or 1.0)
+    p = plan(model, goal=args.goal, start=args.start, duration=duration,
+             free_time=args.free_time, torque_limit=args.torque_limit,
+             intervals=args.intervals, degree=args.degree, verify=not args.no_verify,
+             baseline=not args.no_verify, progress=progress)
+    if p.success:
+        p.to_csv(args.out)
+        if args.plot:
+            p.plot(args.plot)
+    report = p.summary()
+    if args.json:
+        print_json(report)
+    else:
+        print(p.message)
+        if p.residual_vibration is not None:
+            ratio = p.vibration_ratio
+            print(f"residual vibration {1e3 * p.residual_vibration:.4g} mm"
+                  + (f" (rigid plan: {1e3 * p.rigid_residual_vibration:.4g} mm, "
+                     f"{ratio:.0f}x more)" if ratio else "")
+                  + f"; tracking {p.tracking_error:.2g} rad")
+        if p.success:
+            print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
+    return 0 if p.success else 1
