@@ -1,0 +1,57 @@
+"""Stiffening and modal-reduction costs (issue 3 targets).
+
+Targets: one link, 8 elements, stiffening on: forward dynamics < 30 µs and a 20 s prescribed
+spin-up simulated in < 0.5 s; two-link reduced to 2 modes per link: forward dynamics < 15 µs.
+Run: ``python benchmarks/bench_stiffening.py``.
+"""
+import time
+
+import numpy as np
+
+import flexarm_ocp as fa
+from _common import best_time, report
+
+
+def xdot_us(model):
+    x = np.random.default_rng(0).normal(size=model.nx) * 1e-2
+    tau = np.ones(model.n_joints)
+    return best_time(lambda: model.xdot(x, tau), repeat=7, number=2000) * 1e6
+
+
+def spin_up(model, t_final=20.0):
+    w1 = model.natural_frequencies(clamped=True)[0]
+    om, tr = 1.5 * w1, 2.0
+
+    def motion(t):
+        if t < tr:
+            s = t / tr
+            return ([om * tr * (s**3 - s**4 / 2)], [om * (3 * s**2 - 2 * s**3)],
+                    [om * (6 * s - 6 * s**2) / tr])
+        return [om * tr / 2 + om * (t - tr)], [om], [0.0]
+    t0 = time.perf_counter()
+    res = fa.simulate(model, t_final, joint_motion=motion, output_dt=0.01)
+    return time.perf_counter() - t0, res.success
+
+
+def main():
+    arm = fa.load_arm("paper", elements=8).replace(gravity=0.0).with_link(0, damping=2e-3)
+    stiff = fa.FlexibleArmModel(arm, geometric_stiffening=True)
+    red = fa.FlexibleArmModel("two-link", elements=8, modes=2)
+    wall, ok = spin_up(stiff)
+    rows = [{"case": "one link, 8 el, stiffening: xdot", "value": xdot_us(stiff), "unit": "us"},
+            {"case": "two-link, 2 modes/link: xdot", "value": xdot_us(red), "unit": "us"},
+            {"case": "20 s spin-up, one link 8 el, stiffening", "value": wall, "unit": "s",
+             "success": ok}]
+    targets = [
+        {"what": rows[0]["case"], "target": "< 30 us", "measured": f"{rows[0]['value']:.1f} us",
+         "met": rows[0]["value"] < 30},
+        {"what": rows[1]["case"], "target": "< 15 us", "measured": f"{rows[1]['value']:.1f} us",
+         "met": rows[1]["value"] < 15},
+        {"what": rows[2]["case"], "target": "< 0.5 s", "measured": f"{wall:.2f} s",
+         "met": ok and wall < 0.5},
+    ]
+    return report("stiffening", rows, ["case", "value", "unit"], targets)
+
+
+if __name__ == "__main__":
+    main()
