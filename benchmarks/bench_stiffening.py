@@ -20,14 +20,7 @@ def xdot_us(model):
 
 def spin_up(model, t_final=20.0):
     w1 = model.natural_frequencies(clamped=True)[0]
-    om, tr = 1.5 * w1, 2.0
-
-    def motion(t):
-        if t < tr:
-            s = t / tr
-            return ([om * tr * (s**3 - s**4 / 2)], [om * (3 * s**2 - 2 * s**3)],
-                    [om * (6 * s - 6 * s**2) / tr])
-        return [om * tr / 2 + om * (t - tr)], [om], [0.0]
+    motion = fa.profiles.spin_up(1.5 * w1, 2.0)
     t0 = time.perf_counter()
     res = fa.simulate(model, t_final, joint_motion=motion, output_dt=0.01)
     return time.perf_counter() - t0, res.success

@@ -12,6 +12,7 @@ from .arm import Arm, Link, Payload, load_arm
 from .errors import ArmConfigError, FlexarmError, ModelInputError
 from .model import FlexibleArmModel
 from .modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
+from . import profiles
 from .presets import PRESET_DESCRIPTIONS, preset_names
 from .results import SimulationResult, read_trajectory_csv, write_trajectory_csv
 from .simulate import METHODS, simulate

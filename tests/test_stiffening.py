@@ -120,15 +120,7 @@ def test_spin_up_above_first_frequency_bounded_only_with_stiffening():
     import flexarm_ocp as fa
     arm = fa.load_arm("paper", elements=4).replace(gravity=0.0).with_link(0, damping=2e-3)
     w1 = FlexibleArmModel(arm).natural_frequencies(clamped=True)[0]
-    om, tr = 1.5 * w1, 2.0
-
-    def motion(t):
-        if t < tr:
-            s = t / tr
-            return ([om * tr * (s**3 - s**4 / 2)], [om * (3 * s**2 - 2 * s**3)],
-                    [om * (6 * s - 6 * s**2) / tr])
-        return [om * tr / 2 + om * (t - tr)], [om], [0.0]
-
+    motion = fa.profiles.spin_up(1.5 * w1, 2.0)
     stiff = fa.simulate(FlexibleArmModel(arm, geometric_stiffening=True), 6.0,
                         joint_motion=motion, output_dt=0.01)
     assert stiff.success, stiff.message

@@ -119,7 +119,6 @@ class Settings:
     T_ref: float = 1.0
     tau_ref: np.ndarray = None
     tip_ref: float = 1.0
-    T_bounds: tuple = (0.0, np.inf)
 
 
 @dataclass

@@ -8,7 +8,7 @@ from .collocation import Scales
 from .systems import quasi_static_fill
 
 
-def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
+def flexible_guess(pm, rigid, req, T, warm_start=None):
     """Physical initial guess on the flexible collocation grid.
 
     Parameters
@@ -23,8 +23,6 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
         Duration of the guess.
     warm_start : PlanResult, optional
         An earlier plan; when given its trajectory (resampled onto this grid) is the guess.
-    to_user : ndarray, optional
-        Unused here (kept for symmetry with the result mapping).
 
     Returns
     -------
