@@ -330,6 +330,53 @@ def _torque_samples(torque, nu, hold):
     return times, vals
 
 
+class _SplineMotion:
+    """Prescribed joint motion from samples, as a CasADi function of t inside the integrator
+    (no Python callback): a C² cubic spline through the angles (CasADi's B-spline interpolant),
+    its rates and accelerations by AD; the last pose is held after the last sample."""
+
+    label, error, bad_t = "joint_motion samples", None, None
+
+    def __init__(self, times, angles):
+        t = ca.MX.sym("t")
+        tc = ca.fmin(ca.fmax(t, times[0]), times[-1])
+        moving = ca.if_else(t < times[-1], 1.0, 0.0)
+        cols = []
+        for k in range(angles.shape[1]):
+            spline = ca.interpolant(f"joint_motion_{k}", "bspline", [times], angles[:, k])
+            th = spline(tc)
+            d1 = ca.jacobian(th, t)  # zero outside [times[0], times[-1]] (clamped argument)
+            cols.append((th, moving * d1, moving * ca.jacobian(d1, t)))
+        out = ca.vertcat(*[c[0] for c in cols], *[c[1] for c in cols], *[c[2] for c in cols])
+        self.fn = ca.Function("joint_motion", [t], [out])
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+def _motion_samples(samples, nu):
+    """(numeric joint_motion(t) -> flat vector, CasADi callback) from (times, angles)."""
+    if len(samples) != 2:
+        raise _err("joint_motion samples must be (times, angles): angles one row per time")
+    try:
+        times = np.asarray(samples[0], dtype=float).ravel()
+        angles = np.asarray(samples[1], dtype=float).reshape(times.size, -1)
+    except (TypeError, ValueError):
+        raise _err("joint_motion = (times, angles): angles must have one row (of one value "
+                   "per joint) per time") from None
+    if angles.shape[1] != nu or times.size < 4:
+        raise _err(f"joint_motion samples: need at least 4 times and {nu} angle(s) per time "
+                   f"(got {times.size} times, {angles.shape[1]} per time)")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(angles))):
+        raise _err("joint_motion samples contain NaN or infinite values")
+    if np.any(np.diff(times) <= 0):
+        raise _err("joint_motion sample times must be strictly increasing")
+    if times[0] > 0:
+        raise _err(f"joint_motion samples must start at t <= 0 (first time {times[0]:g})")
+    cb = _SplineMotion(times, angles)
+    return (lambda t: np.array(cb.fn(t)).ravel()), cb
+
+
 def _interval_torque(t, times, vals, hold):
     """Affine torque τ0 + σ t on each interval of the grid t (samples are breakpoints)."""
     left = t[:-1]
@@ -385,8 +432,11 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         ``controller(t, x) -> torque``; its ``reset()``, if any, is called first.  With
         ``control_period`` it is evaluated at t = k*period only and its output held (zero-order
         hold, as a digital controller); otherwise continuously.
-    joint_motion : callable, optional
-        ``joint_motion(t) -> (angles, rates, accelerations)`` prescribes every joint.  The
+    joint_motion : callable or tuple, optional
+        ``joint_motion(t) -> (angles, rates, accelerations)`` prescribes every joint; or
+        samples ``(times, angles)`` (at least 4, from t <= 0), interpolated by a C² cubic
+        spline evaluated inside the integrator (much faster than a Python callable), the last
+        pose held after the last sample.  The
         elastic coordinates obey M_ee a_e = −f_e − M_ej θ̈ and ``res.tau`` is the drive torque,
         the joint rows of M a + f.  The output holds the prescribed joint states; the initial
         elastic state comes from ``x0`` (None: static equilibrium at the initial angles).
@@ -441,6 +491,8 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
     if len(given) > 1:
         raise _err(f"give at most one of torque, controller and joint_motion, not {given}")
     for what, fn in (("controller(t, x)", controller), ("joint_motion(t)", joint_motion)):
+        if what[0] == "j" and isinstance(fn, tuple):
+            continue  # joint-motion samples, checked below
         if fn is not None and not callable(fn):
             raise _err(f"{what.split('(')[0]} must be callable as {what}")
     if control_period is not None:
@@ -463,13 +515,16 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
                   _blowup_check(model, dmax))
     zeros = np.zeros((grid.size - 1, nu))
     if joint_motion is not None:
-        def flat(t):
-            return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
-                                   for v in joint_motion(t)])
-        jm = _vector_fn(flat, 3 * nu, "joint_motion(t)")
+        if callable(joint_motion):
+            def flat(t):
+                return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
+                                       for v in joint_motion(t)])
+            jm = _vector_fn(flat, 3 * nu, "joint_motion(t)")
+            run.callback = _PyFunction("joint_motion(t)", jm, 0, 3 * nu)
+        else:
+            jm, run.callback = _motion_samples(joint_motion, nu)
         x0 = _initial_state(model, x0, _checked(jm, (0.0,), "joint_motion(t)")[:nu])
         e = _elastic_index(model)
-        run.callback = _PyFunction("joint_motion(t)", jm, 0, 3 * nu)
         Xe = run.march("joint", _chunk(grid.size - 1), grid, np.r_[x0[e], x0[nq + e]], zeros,
                        zeros, embed=lambda X: _embed(model, X, e))
         P = np.array([jm(ti) for ti in grid[:Xe.shape[0]]]).reshape(-1, 3 * nu)

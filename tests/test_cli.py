@@ -179,3 +179,28 @@ def test_simulate_bad_output_folder_and_torque_keep_files(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["simulate", "--torque", "abc", "--out", str(good)])
     assert info.value.code == 2 and good.read_text() == "old"
+
+
+def test_simulate_joint_motion_csv(tmp_path, capsys):
+    """A prescribed motion from a CSV (any file with t and theta columns, e.g. a plan): the
+    joint follows it and the torque column is the drive torque that holds the final pose."""
+    t = np.linspace(0.0, 0.5, 51)
+    s = np.clip(t / 0.5, 0, 1)
+    theta = 0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    src = tmp_path / "motion.csv"
+    src.write_text("t,theta1,extra\n" + "\n".join(f"{a},{b},7" for a, b in zip(t, theta)))
+    out = tmp_path / "sim.csv"
+    code, stdout, err = run(["simulate", "lab-rig", "--elements", "2", "--joint-motion-csv",
+                             str(src), "--t-final", "0.8", "--out", str(out), "--plot", "none",
+                             "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(stdout)["energy_drift"] is None
+    data = np.genfromtxt(out, delimiter=",", names=True)
+    assert np.interp(0.25, data["t"], data["theta1"]) == pytest.approx(0.15, abs=1e-6)
+    assert data["theta1"][-1] == pytest.approx(0.3, abs=1e-12)
+    assert np.max(np.abs(data["tau1"])) > 1e-3
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,angle\n0,0\n1,1\n")
+    code, _, err = run(["simulate", "--joint-motion-csv", str(bad), "--out",
+                        str(tmp_path / "x.csv")], capsys)
+    assert code == 2 and "theta1" in err and len(err.strip().splitlines()) == 1

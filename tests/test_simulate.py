@@ -190,6 +190,47 @@ def test_joint_motion_prescribed_and_drive_torque_does_the_work(rig):
     assert work == pytest.approx(gain, rel=2e-4, abs=1e-9)
 
 
+def test_joint_motion_samples_match_the_callable(rig):
+    """(times, angles) samples become a C2 spline inside the integrator: same response as the
+    analytic callable to the spline's interpolation error, and the pose is held at the end."""
+    T = 0.5
+
+    def motion(t):
+        if t >= T:
+            return [0.8], [0.0], [0.0]
+        s = np.pi * t / T
+        return [0.4 * (1 - np.cos(s))], [0.4 * np.pi / T * np.sin(s)], \
+            [0.4 * (np.pi / T) ** 2 * np.cos(s)]
+
+    ts = np.linspace(0.0, T, 201)
+    angles = np.array([motion(t)[0] for t in ts])
+    kw = dict(output_dt=1e-3, rtol=1e-10, atol=1e-12)
+    ref = simulate(rig, 0.6, joint_motion=motion, **kw)
+    res = simulate(rig, 0.6, joint_motion=(ts, angles), **kw)
+    assert res.success and ref.success
+    assert np.max(np.abs(res.x[:, 0] - ref.x[:, 0])) < 1e-9
+    assert np.max(np.abs(res.x[:, rig.nq] - ref.x[:, rig.nq])) < 1e-6
+    scale = np.max(np.abs(ref.tip_deflection))
+    assert np.max(np.abs(res.tip_deflection - ref.tip_deflection)) < 1e-3 * scale
+    # the spline's end acceleration is not the motion's (angles alone do not fix it): skip t=0
+    assert np.max(np.abs(res.tau[1:] - ref.tau[1:])) < 2e-3 * np.max(np.abs(ref.tau))
+    after = res.t > T + 1e-9
+    assert np.all(res.x[after, 0] == pytest.approx(0.8)) and np.all(res.x[after, rig.nq] == 0)
+
+
+@pytest.mark.parametrize("samples,part", [
+    (([0.0, 0.1, 0.2], [[0.0], [0.1], [0.2]]), "at least 4 times"),
+    (([0.0, 0.1, 0.1, 0.3], [0.0, 0.1, 0.2, 0.3]), "strictly increasing"),
+    (([0.0, 0.1, 0.2, 0.3], [0.0, np.nan, 0.2, 0.3]), "NaN"),
+    (([0.1, 0.2, 0.3, 0.4], [0.0, 0.1, 0.2, 0.3]), "start at t <= 0"),
+    (([0.0, 0.1, 0.2, 0.3],), "(times, angles)"),
+])
+def test_bad_joint_motion_samples(rig, samples, part):
+    with pytest.raises(ModelInputError) as info:
+        simulate(rig, 0.1, joint_motion=samples)
+    assert part in str(info.value)
+
+
 @pytest.mark.parametrize("method,opts", [("idas", {}), ("adams", {}),
                                          ("rosenbrock", {"step_size": 2e-4}),
                                          ("rk4", {"step_size": 2e-5})])

@@ -21,6 +21,12 @@ def add_parser(sub, arm_argument):
                    help="constant joint torques, comma-separated (default 0)")
     g.add_argument("--torque-csv", metavar="FILE",
                    help="torque samples: columns t, tau1, ... (header row; linear hold)")
+    g.add_argument("--joint-motion-csv", metavar="FILE",
+                   help="prescribed joint motion (a stiff servo): a CSV with a header naming "
+                        "t and theta1.. (rad), e.g. a plan.csv (other columns are ignored); "
+                        "interpolated by a C2 cubic spline, the last pose held. The "
+                        "arm starts in its static equilibrium at the first angles; the torque "
+                        "columns report the drive torque")
     p.add_argument("--theta0", type=parse_angles, metavar="ANGLES",
                    help="initial joint angles (default 0: horizontal); the arm starts at rest, "
                         "undeformed, as in the paper")
@@ -58,6 +64,28 @@ def _torque_csv(path, n):
     return data[:, 0], data[:, 1:]
 
 
+def _joint_motion_csv(path, n):
+    """(times, angles) samples from the CSV's t and theta_i columns."""
+    what = f"--joint-motion-csv {path!r}"
+    try:
+        with open(path) as fh:
+            header = [h.strip() for h in fh.readline().strip().split(",")]
+            data = np.loadtxt(fh, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{what}: cannot read it ({exc})") from None
+    need = ["t"] + [f"theta{i}" for i in range(1, n + 1)]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise UsageError(f"{what}: needs a header row with columns {', '.join(need)} "
+                         f"(missing {', '.join(missing)})")
+    if data.shape[0] < 4 or data.shape[1] != len(header):
+        raise UsageError(f"{what}: need at least 4 rows of {len(header)} numbers")
+    t = data[:, header.index("t")]
+    if abs(t[0]) > 1e-12:
+        raise UsageError(f"{what}: t must start at 0 (starts at {t[0]:g})")
+    return t, data[:, [header.index(c) for c in need[1:]]]
+
+
 def run(args) -> int:
     """Simulate and write the CSV (and figures)."""
     for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
@@ -67,13 +95,19 @@ def run(args) -> int:
     angles = np.zeros(model.n_joints) if args.theta0 is None else args.theta0
     x0 = np.zeros(model.nx)
     x0[model.joint_indices] = model.angles_to_q(angles)[model.joint_indices]
-    torque, hold = None, "zoh"
+    torque, hold, motion = None, "zoh", None
     if args.torque is not None:
         torque = args.torque
     elif args.torque_csv:
         torque, hold = _torque_csv(args.torque_csv, model.n_joints), "linear"
+    elif args.joint_motion_csv:
+        if args.theta0 is not None:
+            raise UsageError("--theta0 does not apply with --joint-motion-csv: the motion "
+                             "file gives the initial angles")
+        motion, x0 = _joint_motion_csv(args.joint_motion_csv, model.n_joints), None
     res = simulate(model, args.t_final, x0=x0, torque=torque, hold=hold,
-                   output_dt=args.output_dt, method=args.method, rtol=args.rtol)
+                   joint_motion=motion, output_dt=args.output_dt, method=args.method,
+                   rtol=args.rtol)
     res.to_csv(args.out)
     if args.plot and args.plot != "none":
         _figure(res, args.plot)
@@ -81,7 +115,7 @@ def run(args) -> int:
         res.animate(args.animate)
     report = res.summary()
     undamped = all(l.damping == 0 and l.joint_friction == 0 for l in arm.links)
-    if not (undamped and torque is None):
+    if not (undamped and torque is None and motion is None):
         report["energy_drift"] = None
     if args.json:
         print_json(report)
