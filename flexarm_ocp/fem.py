@@ -116,6 +116,41 @@ def element_geometric(l):
     return (d * wg[:, None]).T @ d
 
 
+def element_foreshortening_quadrature(l, points=6):
+    """Quadrature data for the exact foreshortening terms of one element.
+
+    Inside element e the foreshortening is s(x) = s_e + ½ w_eᵀ G(x) w_e with s_e its value at
+    the element's start and G(x) = ∫₀ˣ φ'φ'ᵀ dξ (local, 4×4); s is a polynomial of degree 5 in
+    x, so ``points`` = 6 Gauss points integrate ∫ρ s², ∫ρ ṡ² (degree 10) and ∫ρ (w ṡ − s ẇ)
+    (degree 8) exactly.
+
+    Parameters
+    ----------
+    l : float
+        Element length.
+    points : int, optional
+        Number of Gauss points.
+
+    Returns
+    -------
+    x, weights : ndarray (points,)
+        Gauss abscissae on [0, l] and weights.
+    phi : ndarray (points, 4)
+        Shape functions at the points.
+    G : ndarray (points, 4, 4)
+        G(x) at the points.
+    """
+    gx, gw = np.polynomial.legendre.leggauss(points)
+    x, w = 0.5 * l * (gx + 1.0), 0.5 * l * gw
+    phi, _, _ = shape_functions(x, l)
+    G = np.zeros((points, 4, 4))
+    for p, xp in enumerate(x):
+        xi, wi = _gauss(xp)  # φ'φ'ᵀ has degree 4: exact with 5 points
+        _, d, _ = shape_functions(xi, l)
+        G[p] = (d * wi[:, None]).T @ d
+    return x, w, phi, G
+
+
 @dataclass(frozen=True)
 class LinkMatrices:
     """Precomputed integrals of one clamped link, in its coordinates w.

@@ -20,11 +20,16 @@ With geometric stiffening (DESIGN §3) the link is inextensible: a point foresho
 s(X) = ½ ∫₀ˣ w'² dξ = ½ wᵀ G(X) w and sits at [X − s(X), w(X)].  Then P = [ρL²/2 − ½ wᵀA₀w,
 a·w], the base-velocity term gains [−wᵀA₀ẇ, 0], the rotary term J + wᵀMw becomes
 J − wᵀA₁w + wᵀMw, and the outboard links and the payload hang on the foreshortened tip
-[L − ½ wᵀGw, w(L)].  Inside each link's own integrals the foreshortening is kept to second
-order in the elastic coordinates (terms of third and fourth order, such as ∫ρṡ², are dropped);
-this is the consistent first-order theory of Kane, Ryan & Banerjee (J. Guidance 10(2), 1987)
-and gives the Southwell stiffening Ω²(A₁ − M) of a rotating link.  The positions passed
-outboard use the exact quadratic foreshortening.
+[L − ½ wᵀGw, w(L)].  To second order in the elastic coordinates this is the consistent
+first-order theory of Kane, Ryan & Banerjee (J. Guidance 10(2), 1987), which gives the Southwell
+stiffening Ω²(A₁ − M) of a rotating link.  With ``geometric_stiffening='exact'`` the kinetic
+energy also keeps the exact higher-order terms of the inextensible kinematics, ∫ρs² (in the rotary term), ∫ρṡ² and ∫ρ(wṡ − sẇ) (in the
+moment of the relative velocity), by 6-point Gauss quadrature per element with s accumulated
+element by element (exact for the polynomial s of the Hermite ansatz).  Then T = ½∫ρ|ṙ|² holds
+exactly, so M(q) is positive definite at every configuration; dropping these terms, as the
+first-order theory does, can make M indefinite for a link with no hub inertia and a large sag
+(there a rigid rotation of the frame is nearly cancelled by a linear deflection, and along that
+direction the dropped terms are of the same order as the kept ones).
 
 Lagrange's equations are then formed by automatic differentiation:
 M(q) = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇, and M q̈ + f = B τ.
@@ -37,7 +42,7 @@ import numpy as np
 from .arm import Arm, load_arm
 from .errors import ModelInputError
 from .fastcall import FastFunction
-from .fem import link_matrices
+from .fem import element_foreshortening_quadrature, element_geometric, link_matrices
 from .reduction import parse_modes, reduce_links
 from . import modes as _modes
 
@@ -57,8 +62,12 @@ class FlexibleArmModel:
     ----------
     arm : Arm or str
         The arm description, or a preset name / TOML path passed to :func:`load_arm`.
-    geometric_stiffening : bool, optional
-        Include the foreshortening of inextensible links (centrifugal stiffening).
+    geometric_stiffening : bool or 'exact', optional
+        Include the foreshortening of inextensible links (centrifugal stiffening): True keeps
+        it to second order inside each link (consistent first-order theory, cheap); 'exact'
+        also keeps the higher-order kinetic terms ∫ρs², ∫ρṡ², ∫ρ(wṡ − sẇ), so that M(q) is
+        positive definite at every configuration (needed for a link without hub inertia under
+        a large static sag), at about 20× the evaluation cost of the full FE model.
     modes : int or sequence of int, optional
         Replace each link's nodal coordinates by its first k clamped modes
         (see :mod:`flexarm_ocp.reduction`); one count for all links or one per link.
@@ -102,11 +111,13 @@ class FlexibleArmModel:
             arm = load_arm(arm)
         if elements is not None:
             arm = arm.with_elements(elements)
-        if not isinstance(geometric_stiffening, (bool, np.bool_)):
+        if not (isinstance(geometric_stiffening, (bool, np.bool_))
+                or geometric_stiffening == "exact"):
             raise ModelInputError(f"geometric_stiffening = {geometric_stiffening!r}: "
-                                  "must be True or False")
+                                  "must be True, False or 'exact'")
         self.arm = arm
-        self.geometric_stiffening = bool(geometric_stiffening)
+        self.exact_foreshortening = geometric_stiffening == "exact"
+        self.geometric_stiffening = self.exact_foreshortening or bool(geometric_stiffening)
         full = [link_matrices(l.length, l.mass_per_length, l.EI, l.elements)
                 for l in arm.links]
         self.full_links = full
@@ -188,14 +199,20 @@ class FlexibleArmModel:
             P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))   # ∫ρ p dX
             dP = ca.vertcat(0, ca.dot(lm.a, dw))                # ∫ρ ṗ dX
             rotary = lm.second_moment + ca.bilin(lm.M, w, w)    # ∫ρ |p|² dX
+            moment = ca.dot(lm.b, dw)                           # ∫ρ (p × ṗ) = ∫ρ X ẇ
+            relative = ca.bilin(lm.M, dw, dw)                   # ∫ρ |ṗ|²
             if self.geometric_stiffening:
                 P[0] -= 0.5 * ca.bilin(lm.A0, w, w)             # −∫ρ s
                 dP[0] -= ca.bilin(lm.A0, w, dw)                 # −∫ρ ṡ
                 rotary -= ca.bilin(lm.A1, w, w)                 # −2∫ρ X s
+            if self.exact_foreshortening:
+                s2, sd2, cross = _foreshortening_terms(lm, w, dw)
+                rotary += s2                                    # +∫ρ s²
+                relative += sd2                                 # +∫ρ ṡ²
+                moment += cross                                 # +∫ρ (w ṡ − s ẇ)
             v_rel = dalpha * ca.mtimes(_S, P) + dP
             T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(drO, ca.mtimes(R, v_rel))
-                        + dalpha**2 * rotary
-                        + 2 * dalpha * ca.dot(lm.b, dw) + ca.bilin(lm.M, dw, dw))
+                        + dalpha**2 * rotary + 2 * dalpha * moment + relative)
             Vg += g * (lm.mass * rO[1] + ca.sin(alpha) * P[0] + ca.cos(alpha) * P[1])
             Ve += 0.5 * ca.bilin(lm.K, w, w)
             # hub (motor) at joint i: point mass at the base, rotor turning with the link frame
@@ -375,8 +392,46 @@ class FlexibleArmModel:
         return _modes.spinning_frequencies(self, rate, angles)
 
     def __repr__(self):
-        extra = ", geometric_stiffening=True" if self.geometric_stiffening else ""
+        extra = ""
+        if self.geometric_stiffening:
+            extra = ", geometric_stiffening=" + ("'exact'" if self.exact_foreshortening
+                                                 else "True")
         if self.modes is not None:
             extra += f", modes={self.modes}"
         return (f"FlexibleArmModel({self.arm.name!r}, links={self.n_joints}, "
                 f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq}{extra})")
+
+
+def _foreshortening_terms(lm, w, dw):
+    """Exact higher-order integrals of the inextensible link's kinematics (SX).
+
+    With s(X) = ½∫₀ˣ w'² dξ accumulated element by element (its value at each element's start
+    plus the local ½ w_eᵀ G(x) w_e) and 6 Gauss points per element (exact, see
+    :func:`~flexarm_ocp.fem.element_foreshortening_quadrature`).
+
+    Returns
+    -------
+    s2, sd2, cross : SX
+        ∫ρ s² dX, ∫ρ ṡ² dX and ∫ρ (w ṡ − s ẇ) dX.
+    """
+    n, l = lm.n_elements, lm.length / lm.n_elements
+    _, wg, phi, Gx = element_foreshortening_quadrature(l)
+    Ge = ca.DM(element_geometric(l))   # G over the whole element
+    basis = ca.DM(lm.basis)
+    wn = ca.vertcat(0, 0, ca.mtimes(basis, w))   # nodal values, clamped base first
+    dwn = ca.vertcat(0, 0, ca.mtimes(basis, dw))
+    s0, sd0 = ca.SX(0), ca.SX(0)
+    s2, sd2, cross = ca.SX(0), ca.SX(0), ca.SX(0)
+    for e in range(n):
+        we, dwe = wn[2 * e:2 * e + 4], dwn[2 * e:2 * e + 4]
+        for p in range(wg.size):
+            G = ca.DM(Gx[p])
+            sp = s0 + 0.5 * ca.bilin(G, we, we)
+            sdp = sd0 + ca.bilin(G, we, dwe)
+            wp, dwp = ca.dot(ca.DM(phi[p]), we), ca.dot(ca.DM(phi[p]), dwe)
+            s2 += wg[p] * sp**2
+            sd2 += wg[p] * sdp**2
+            cross += wg[p] * (wp * sdp - sp * dwp)
+        s0 = s0 + 0.5 * ca.bilin(Ge, we, we)
+        sd0 = sd0 + ca.bilin(Ge, we, dwe)
+    return lm.rho * s2, lm.rho * sd2, lm.rho * cross

@@ -1,7 +1,7 @@
 """Geometric (centrifugal) stiffening: nothing changes at rest, Southwell's law when spinning."""
 import numpy as np
 import pytest
-from scipy.integrate import quad
+from scipy.integrate import quad, simpson
 
 from flexarm_ocp import Arm, Link, Payload
 from flexarm_ocp.model import FlexibleArmModel
@@ -131,3 +131,68 @@ def test_spin_up_above_first_frequency_bounded_only_with_stiffening():
     assert not plain.success
     assert "blew up at t = " in plain.message
     assert plain.t[-1] < 2.0  # diverges once the speed passes the first frequency
+
+
+# ------------------------------------------------------- exact inextensible kinematics
+def _brute_force_kinetic_energy(model, x, points=1601):
+    """½∫ρ|v|² of a single link pinned at the origin, by dense Simpson quadrature of the
+    exact inextensible kinematics p(X) = [X − s(X), w(X)], s = ½∫₀ˣ w'² (independent of the
+    model's energy expressions)."""
+    lm, sl = model.links[0], model.elastic_slices[0]
+    q, dq = x[:model.nq], x[model.nq:]
+    w, dw, dth = q[sl], dq[sl], dq[model.joint_indices[0]]
+    X = np.linspace(0.0, lm.length, points)
+    N, _ = lm.interpolation(X)
+    G = lm.foreshortening(X)
+    s = 0.5 * np.einsum("i,pij,j->p", w, G, w)
+    sd = np.einsum("i,pij,j->p", w, G, dw)
+    px, py, vx, vy = X - s, N @ w, -sd, N @ dw
+    speed2 = (vx - dth * py) ** 2 + (vy + dth * px) ** 2   # frame rotating at θ̇
+    hub = model.arm.links[0].hub_inertia * dth**2
+    return 0.5 * (lm.rho * simpson(speed2, x=X) + hub)
+
+
+@pytest.mark.parametrize("modes", [None, 2])
+def test_exact_foreshortening_kinetic_energy_is_exact(modes):
+    import casadi as ca
+    model = FlexibleArmModel(cantilever(3, hub_inertia=0.01), geometric_stiffening="exact",
+                             modes=modes)
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        x = rng.normal(size=model.nx) * 0.3
+        T = float(ca.Function("T", [model.x], [model.kinetic_energy])(x))
+        assert T == pytest.approx(_brute_force_kinetic_energy(model, x), rel=1e-8)
+
+
+def test_exact_foreshortening_keeps_mass_matrix_positive_definite():
+    """The paper arm (no hub inertia) sagging 61 mm under gravity, 16 elements: the
+    second-order truncation makes M indefinite at the static equilibrium, the exact terms
+    do not; at rest (no deflection) the two agree to second order (same frequencies)."""
+    mins = {}
+    for stiff in (True, "exact"):
+        m = FlexibleArmModel("paper", elements=16, geometric_stiffening=stiff)
+        eq = m.static_equilibrium([0.0])
+        M = np.array(m.mass_and_rhs(eq.x, eq.tau)[0])
+        mins[stiff] = np.linalg.eigvalsh(0.5 * (M + M.T)).min()
+    assert mins[True] < 0 < mins["exact"]
+    plain = FlexibleArmModel(cantilever(4), geometric_stiffening=True)
+    exact = FlexibleArmModel(cantilever(4), geometric_stiffening="exact")
+    np.testing.assert_allclose(exact.natural_frequencies(clamped=True),
+                               plain.natural_frequencies(clamped=True), rtol=1e-10)
+    assert "geometric_stiffening='exact'" in repr(exact)
+
+
+def test_energy_conserved_with_exact_foreshortening():
+    model = FlexibleArmModel(cantilever(2, gravity=9.81), geometric_stiffening="exact")
+    x0 = np.zeros(model.nx)
+    x0[model.nq] = 2.0
+    _, xs = integrate(model, x0, 2.0, np.zeros(1), n_out=21)
+    drift, E = relative_energy_drift(model, xs)
+    assert drift < 1e-8 and np.max(np.abs(E[:, 2])) > 1e-6
+
+
+def test_bad_stiffening_value():
+    from flexarm_ocp.errors import ModelInputError
+    with pytest.raises(ModelInputError) as info:
+        FlexibleArmModel("paper", geometric_stiffening="yes")
+    assert "'exact'" in str(info.value)

@@ -65,8 +65,9 @@ def planning_model(model, plan_modes="auto", h=None):
         k = resolved_modes(model, h)
     else:
         k = [min(int(plan_modes), n) for n in full]
-    pm = FlexibleArmModel(model.arm, geometric_stiffening=model.geometric_stiffening,
-                          modes=k)
+    stiff = "exact" if getattr(model, "exact_foreshortening", False) \
+        else model.geometric_stiffening
+    pm = FlexibleArmModel(model.arm, geometric_stiffening=stiff, modes=k)
     T = np.zeros((model.nq, pm.nq))
     T[model.joint_indices, pm.joint_indices] = 1.0
     for su, sp, lm in zip(model.elastic_slices, pm.elastic_slices, pm.links):
