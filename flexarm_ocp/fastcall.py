@@ -57,7 +57,7 @@ class FastFunction:
     def __call__(self, *args):
         """Evaluate; returns one array, or a tuple when the function has several outputs."""
         for a, v in zip(self._inputs, args):
-            a[:] = np.ravel(v)
+            a[:] = np.ravel(v, order="F")  # column-major, as CasADi
         self._eval()
         if len(self._outputs) == 1:
             return self._output(0)

@@ -151,3 +151,14 @@ def test_stiff_two_link_follows_rigid_equations():
         errors.append(np.max(np.abs(xs[:, model.joint_indices] - sol.y[:2].T)))
     assert errors[1] < 5e-4
     assert errors[0] / errors[1] > 30  # error falls roughly like 1/EI
+
+
+def test_fast_function_matrix_arguments_are_column_major():
+    """FastFunction passes matrix arguments in CasADi's column-major order (a mapped residual
+    over several stages takes one column per stage)."""
+    import casadi as ca
+    from flexarm_ocp.fastcall import FastFunction
+    X = ca.SX.sym("X", 3, 2)
+    f = ca.Function("f", [X], [X * ca.DM([[1, 10], [100, 1000], [1e4, 1e5]])])
+    v = np.arange(6.0).reshape(3, 2)
+    np.testing.assert_array_equal(FastFunction(f)(v), np.array(f(v)))
