@@ -109,3 +109,70 @@ def test_cli_plan_json_and_exit_codes(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "minimum time" in err and out.read_text() == "keep"
     assert len(err.strip().splitlines()) == 1
+
+
+def _paper(elements=2):
+    return fa.FlexibleArmModel("paper", elements=elements)
+
+
+def test_torque_rate_limit_is_respected_and_binds():
+    model = _paper()
+    free = plan(model, goal=np.pi / 2, duration=1.0, intervals=50, verify=False)
+    rate_free = np.max(np.abs(np.diff(free.tau_knots[:, 0]) / np.diff(free.t_knots)))
+    limit = 0.5 * rate_free
+    p = plan(model, goal=np.pi / 2, duration=1.0, intervals=50, torque_rate_limit=limit,
+             verify=False)
+    assert p.success, p.message
+    # the torque is a state with rate u: piecewise polynomial, its rate bounded on the knots
+    t = np.linspace(0.0, p.duration, 2001)
+    _, tau = p.sample(t)
+    rate = np.abs(np.diff(tau[:, 0]) / np.diff(t))
+    assert rate.max() <= limit * 1.02
+    assert rate.max() >= 0.9 * limit            # active: the unconstrained plan exceeds it
+    assert p.objective >= free.objective
+
+
+def test_angle_limits_hold_along_the_motion():
+    """An upper angle limit just above the goal (a quarter of the unconstrained plan's
+    overshoot) holds along the whole motion; a goal outside the limits is refused."""
+    model = fa.FlexibleArmModel("lab-rig", elements=2)
+    T = 2.0 * rigid_minimum_time(model, np.pi / 2)
+    free = plan(model, goal=np.pi / 2, duration=T, intervals=50, verify=False)
+    t = np.linspace(0.0, T, 1001)
+    over = free.sample(t)[0][:, 0].max() - np.pi / 2
+    lim = [[-0.01, np.pi / 2 + 0.25 * max(over, 0.0)]]
+    p = plan(model, goal=np.pi / 2, duration=T, intervals=50, angle_limits=lim, verify=False)
+    assert p.success, p.message
+    th = p.sample(t)[0][:, 0]
+    assert th.min() >= lim[0][0] - 1e-6 and th.max() <= lim[0][1] + 1e-4
+    with pytest.raises(PlanInputError) as info:
+        plan(model, goal=np.pi / 2, duration=T, angle_limits=[[0.0, 1.0]], verify=False)
+    assert "limit" in str(info.value)
+
+
+def test_warm_start_from_an_earlier_plan_converges_faster():
+    model = _paper(4)
+    first = plan(model, goal=np.pi / 2, duration=1.0, intervals=50, verify=False)
+    again = plan(model, goal=np.pi / 2, duration=1.0, intervals=50, verify=False,
+                 warm_start=first)
+    assert again.success and again.iterations <= max(2, first.iterations // 2)
+    assert again.objective == pytest.approx(first.objective, rel=1e-6)
+    near = plan(model, goal=0.95 * np.pi / 2, duration=1.0, intervals=50, verify=False,
+                warm_start=first)
+    assert near.success and near.iterations <= first.iterations
+
+
+def test_plan_npz_and_csv_round_trip(tmp_path):
+    import json
+    p = plan(_paper(1), goal=np.pi / 2, duration=1.0, intervals=30, verify=False)
+    p.to_npz(tmp_path / "plan.npz")
+    d = np.load(tmp_path / "plan.npz")
+    np.testing.assert_array_equal(d["tau_knots"], p.tau_knots)
+    np.testing.assert_array_equal(d["x"], p.x)
+    assert list(d["state_names"]) == p.model.state_names
+    assert json.loads(str(d["summary"]))["iterations"] == p.iterations
+    p.to_csv(tmp_path / "plan.csv")
+    back = fa.read_trajectory_csv(tmp_path / "plan.csv")
+    x, tau = p.sample(back["t"])
+    np.testing.assert_allclose(back["x"], x, atol=1e-12)
+    np.testing.assert_allclose(back["tau"], tau, atol=1e-12)

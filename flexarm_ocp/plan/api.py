@@ -229,8 +229,12 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     pm, to_user = planning_model(model, plan_modes, T_guess / req.intervals)
     eq_s, eq_g = pm.static_equilibrium(req.start), pm.static_equilibrium(req.goal)
     from .guess import flexible_guess, flexible_scales  # local: keeps module import light
-    guess, sc = flexible_guess(pm, rigid, req, T_guess, warm_start)
+    # scales (which also normalise the objective's terms) always come from the rigid plan's
+    # quasi-static guess, so that a warm start changes the initial point, not the problem
+    guess, sc = flexible_guess(pm, rigid, req, T_guess)
     scales = flexible_scales(pm, guess, req, T_guess, eq_s)
+    if warm_start is not None:
+        guess = flexible_guess(pm, rigid, req, T_guess, warm_start)[0]
     # objective normalised by the rigid plan's torque size, so it is of order one
     tau_ref = np.maximum(np.max(np.abs(rigid.sol["X"][:, 2 * rs.nq:]), axis=0),
                          1e-3 * np.where(np.isfinite(req.torque_limit), req.torque_limit, 1.0))
