@@ -1,0 +1,159 @@
+"""Input parsing of :func:`flexarm_ocp.simulate.simulate`: initial state, torque samples and
+their hold, prescribed joint motion (callable or spline samples), with one-line errors."""
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+import casadi as ca
+import numpy as np
+
+from .errors import ModelInputError
+
+
+def _err(msg):
+    return ModelInputError(" ".join(str(msg).split()))
+
+
+def _positive(v, what):
+    if isinstance(v, bool) or not isinstance(v, Real) or not math.isfinite(v) or v <= 0:
+        raise _err(f"{what} = {v!r} is not allowed: must be a finite number > 0")
+    return float(v)
+
+
+
+def _initial_state(model, x0, angles0=None):
+    if x0 is None:
+        return model.static_equilibrium(angles0).x.copy()
+    try:
+        v = np.atleast_1d(np.asarray(x0, dtype=float)).ravel()
+    except (TypeError, ValueError):
+        raise _err(f"x0 = {x0!r} is not allowed: must be numbers") from None
+    if not np.all(np.isfinite(v)):
+        raise _err("x0 contains NaN or infinite values")
+    if v.size == model.n_joints:
+        return model.static_equilibrium(v).x.copy()
+    if v.size in (model.nq, model.nx):
+        return np.concatenate([v, np.zeros(model.nx - v.size)])
+    raise _err(f"x0 has {v.size} values: give {model.n_joints} joint angles, {model.nq} "
+               f"coordinates q, or the full state of {model.nx} values")
+
+
+def _vector_fn(fn, n, what):
+    """Wrap a user callable so that it returns a float vector of length n."""
+    def wrapped(*args):
+        out = np.atleast_1d(np.asarray(fn(*args), dtype=float)).ravel()
+        out = np.repeat(out, n) if out.size == 1 else out
+        if out.size != n:
+            raise _err(f"{what} returned {out.size} values; the model needs {n}")
+        return out
+    return wrapped
+
+
+def _checked(fn, args, what):
+    out = fn(*args)
+    if not np.all(np.isfinite(out)):
+        raise _err(f"{what} returned NaN or infinite values at t = {args[0]:g} s")
+    return out
+
+
+def _torque_samples(torque, nu, hold):
+    """(times, values) of the torque: constant, or samples (times, values)."""
+    if not (isinstance(torque, tuple) and len(torque) == 2):
+        try:
+            c = np.atleast_1d(np.asarray(0.0 if torque is None else torque, float)).ravel()
+        except (TypeError, ValueError):
+            raise _err(f"torque = {torque!r} is not allowed: give a number, one per joint, "
+                       "(times, values) samples or a callable torque(t, x)") from None
+        c = np.repeat(c, nu) if c.size == 1 else c
+        if c.size != nu or not np.all(np.isfinite(c)):
+            raise _err(f"torque = {c.tolist()} is not allowed: give one finite value per "
+                       f"joint ({nu})")
+        return np.zeros(1), c[None, :]
+    try:
+        times = np.asarray(torque[0], dtype=float).ravel()
+        vals = np.asarray(torque[1], dtype=float).reshape(times.size, -1)
+    except (TypeError, ValueError):
+        raise _err("torque = (times, values): values must have one row (of one value per "
+                   "joint) per time") from None
+    vals = np.repeat(vals, nu, axis=1) if vals.shape[1] == 1 else vals
+    if vals.shape[1] != nu or times.size == 0:
+        raise _err(f"torque samples have {vals.shape[1]} values per time; the model has {nu} "
+                   "joints")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(vals))):
+        raise _err("torque samples contain NaN or infinite values")
+    if np.any(np.diff(times) <= 0):
+        raise _err("torque sample times must be strictly increasing")
+    return times, vals
+
+
+class _SplineMotion:
+    """Prescribed joint motion from samples, as a CasADi function of t inside the integrator
+    (no Python callback): a C² cubic spline through the angles (CasADi's B-spline interpolant),
+    its rates and accelerations by AD; the last pose is held after the last sample."""
+
+    label, error, bad_t = "joint_motion samples", None, None
+
+    def __init__(self, times, angles):
+        t = ca.MX.sym("t")
+        tc = ca.fmin(ca.fmax(t, times[0]), times[-1])
+        moving = ca.if_else(t < times[-1], 1.0, 0.0)
+        cols = []
+        for k in range(angles.shape[1]):
+            spline = ca.interpolant(f"joint_motion_{k}", "bspline", [times], angles[:, k])
+            th = spline(tc)
+            d1 = ca.jacobian(th, t)  # zero outside [times[0], times[-1]] (clamped argument)
+            cols.append((th, moving * d1, moving * ca.jacobian(d1, t)))
+        out = ca.vertcat(*[c[0] for c in cols], *[c[1] for c in cols], *[c[2] for c in cols])
+        self.fn = ca.Function("joint_motion", [t], [out])
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+def _motion_samples(samples, nu):
+    """(numeric joint_motion(t) -> flat vector, CasADi callback) from (times, angles)."""
+    if len(samples) != 2:
+        raise _err("joint_motion samples must be (times, angles): angles one row per time")
+    try:
+        times = np.asarray(samples[0], dtype=float).ravel()
+        angles = np.asarray(samples[1], dtype=float).reshape(times.size, -1)
+    except (TypeError, ValueError):
+        raise _err("joint_motion = (times, angles): angles must have one row (of one value "
+                   "per joint) per time") from None
+    if angles.shape[1] != nu or times.size < 4:
+        raise _err(f"joint_motion samples: need at least 4 times and {nu} angle(s) per time "
+                   f"(got {times.size} times, {angles.shape[1]} per time)")
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(angles))):
+        raise _err("joint_motion samples contain NaN or infinite values")
+    if np.any(np.diff(times) <= 0):
+        raise _err("joint_motion sample times must be strictly increasing")
+    if times[0] > 0:
+        raise _err(f"joint_motion samples must start at t <= 0 (first time {times[0]:g})")
+    cb = _SplineMotion(times, angles)
+    return (lambda t: np.array(cb.fn(t)).ravel()), cb
+
+
+def _interval_torque(t, times, vals, hold):
+    """Affine torque τ0 + σ t on each interval of the grid t (samples are breakpoints)."""
+    left = t[:-1]
+    i = np.clip(np.searchsorted(times, left, side="right") - 1, 0, times.size - 1)
+    if hold == "zoh" or times.size == 1:
+        return vals[i], np.zeros_like(vals[i])
+    seg = np.clip(i, 0, times.size - 2)
+    slope = (vals[seg + 1] - vals[seg]) / (times[seg + 1] - times[seg])[:, None]
+    inside = ((left >= times[0]) & (left < times[-1]))[:, None]
+    slope = np.where(inside, slope, 0.0)
+    start = np.where(inside, vals[seg] + slope * (left - times[seg])[:, None], vals[i])
+    return start - slope * left[:, None], slope
+
+
+def _merge(grid, extra):
+    """Grid with breakpoints added inside (0, T); returns it and the mask of output times."""
+    T = grid[-1]
+    extra = np.asarray([e for e in extra if 0 < e < T], float)
+    if extra.size:
+        extra = extra[np.abs(extra[:, None] - grid[None, :]).min(axis=1) > 1e-9 * T]
+    order = np.argsort(np.concatenate([grid, extra]), kind="stable")
+    mask = np.concatenate([np.ones(grid.size, bool), np.zeros(extra.size, bool)])[order]
+    return np.concatenate([grid, extra])[order], mask
