@@ -57,6 +57,49 @@ class StateFeedbackController:
         return f"StateFeedbackController({self.name!r}, n_joints={self.gain.shape[0]})"
 
 
+class IncrementalFeedbackController(StateFeedbackController):
+    """Digital state feedback designed with a torque-rate weight (see :func:`~flexarm_ocp.lqr`).
+
+    At each sample k, with δτ_{k−1} the torque held over the previous period minus τ*,
+
+        τ_k = sat(τ* + δτ_{k−1} − K (x_k − x*) − K_τ δτ_{k−1}),
+
+    the optimal law of the augmented state [δx_k; δτ_{k−1}] and input Δτ_k.  It has memory:
+    use it only sampled, ``simulate(..., controller=c, control_period=c.control_period)``,
+    which calls :meth:`reset` first (δτ before the first sample is 0: the holding torque).
+
+    Parameters
+    ----------
+    gain : ndarray (n_joints, nx)
+        K.
+    torque_gain : ndarray (n_joints, n_joints)
+        K_τ.
+    x_eq, tau_eq, limits, control_period, name
+        As :class:`StateFeedbackController`.
+    """
+
+    def __init__(self, gain, torque_gain, x_eq, tau_eq, limits, control_period, name="lqr"):
+        super().__init__(gain, x_eq, tau_eq, limits, control_period=control_period, name=name)
+        self.torque_gain = np.atleast_2d(np.asarray(torque_gain, dtype=float))
+        self.reset()
+
+    def torque(self, x):
+        """Unsaturated torque of the next sample at state x (the memory is not updated)."""
+        prev = self._prev
+        return (self.tau_eq + prev - self.torque_gain @ prev
+                - self.gain @ (np.asarray(x, dtype=float).ravel() - self.x_eq))
+
+    def __call__(self, t, x):
+        """Saturated torque of the sample at time t (unused) and state x; it is remembered."""
+        u = np.clip(self.torque(x), -self.limits, self.limits)
+        self._prev = u - self.tau_eq
+        return u
+
+    def reset(self):
+        """Forget the held torque (back to the holding torque τ*)."""
+        self._prev = np.zeros(self.tau_eq.size)
+
+
 class SampledLQGController:
     """Digital LQG controller: a Kalman filter (current-estimate form) plus LQR state feedback.
 

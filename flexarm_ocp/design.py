@@ -18,7 +18,8 @@ import casadi as ca
 import control as ct
 import numpy as np
 
-from .controllers import SampledLQGController, StateFeedbackController, step_metrics
+from .controllers import (IncrementalFeedbackController, SampledLQGController,
+                          StateFeedbackController, step_metrics)
 from .errors import ModelInputError
 from .linear import (DEFAULT_GAUGE_OFFSET, DEFAULT_NOISE, OUTPUTS, _as_vector, _cache,
                      _mass_at_rest, _sorted_poles, linearize, modal_basis, operating_point,
@@ -66,6 +67,30 @@ def _lqr_solve(A, B, Q, R, T, period):
     return K, 0.5 * (S + S.T), E
 
 
+def _rate_lqr_solve(A, B, Q, R, Rr, T, period):
+    """Sampled LQR with a torque-rate weight, in modal coordinates x = T z.
+
+    Augmented state ζ_k = [z_k; δτ_{k−1}], input Δ_k with δτ_k = δτ_{k−1} + Δ_k:
+    ζ_{k+1} = [[A_d, B_d], [0, I]] ζ_k + [B_d; I] Δ_k, cost Σ (zᵀQz + δτᵀRδτ) T + Δᵀ(R_τ̇/T)Δ
+    (the sum of (Δ/T)² T approximates ∫ τ̇² dt).  Returns K (on δx), K_τ, the Riccati solution
+    on [δx; δτ] and the closed-loop poles ln(z)/T."""
+    Ti = np.linalg.inv(T)
+    nx, nu = A.shape[0], B.shape[1]
+    d = ct.c2d(ct.ss(Ti @ A @ T, Ti @ B, np.eye(nx), 0), period)
+    Ad, Bd = np.asarray(d.A), np.asarray(d.B)
+    Phi = np.block([[Ad, Bd], [np.zeros((nu, nx)), np.eye(nu)]])
+    Gam = np.vstack([Bd, np.eye(nu)])
+    Qz = T.T @ Q @ T
+    Qa = np.block([[0.5 * (Qz + Qz.T) * period, np.zeros((nx, nu))],
+                   [np.zeros((nu, nx)), R * period]])
+    Ka, Sa, Ez = ct.dlqr(Phi, Gam, Qa, Rr / period)
+    Ka = np.asarray(Ka)
+    W = np.block([[Ti, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.eye(nu)]])
+    S = W.T @ np.asarray(Sa) @ W
+    E = np.log(np.asarray(Ez, dtype=complex)) / period
+    return Ka[:, :nx] @ Ti, Ka[:, nx:], 0.5 * (S + S.T), E
+
+
 def link_tip_rows(model):
     """Rows mapping the state to each link's elastic tip deflection.
 
@@ -98,21 +123,53 @@ def default_tolerances(model, tip_tolerance=None):
     Returns
     -------
     dict
-        ``angle_tolerance`` 2° (rad); no ``rate_tolerance``; ``tip_tolerance`` 0.7 % of the
-        arm's total length (m); ``energy_tolerance`` 0.3 × the strain energy of the last link
-        bent statically to that tip deflection, 0.3 · ½ (3 EI/L³) tol² (J).  The energy term
-        damps every mode (and keeps them all in the cost, so the Riccati equations of the
-        undamped FE modes are well posed).  These values were chosen on the presets so that
-        the regulator settles a 10° offset faster than the rigid-arm PD baseline of
-        :func:`pd_controller` while deflecting the tip less (paper and lab-rig arms; see the
-        tests).
+        ``angle_tolerance`` (rad, one per joint): 2° scaled by L/L_i, L the arm's total length
+        and L_i the length outboard of joint i, so that every joint's tolerance moves the tip
+        by the same distance (2° for a single link); no ``rate_tolerance``; ``tip_tolerance``
+        0.7 % of L (m); ``energy_tolerance`` 0.3 × the strain energy of the last link bent
+        statically to that tip deflection, 0.3 · ½ (3 EI/L³) tol² (J), which damps every mode
+        (and keeps them all in the cost, so the Riccati equations of the undamped FE modes are
+        well posed).  With the torque-rate weight of sampled designs (:func:`lqr`) the
+        regulator then settles a 10° offset faster than the rigid-arm PD baseline of
+        :func:`pd_controller` while deflecting the tip less on the paper and lab-rig arms; the
+        floppy two-link arm needs half this tip tolerance for that (see the tests).
     """
     last = model.arm.links[-1]
-    tip = 7e-3 * sum(l.length for l in model.arm.links) if tip_tolerance is None \
-        else float(tip_tolerance)
-    return {"angle_tolerance": float(np.deg2rad(2.0)), "rate_tolerance": None,
+    lengths = np.array([l.length for l in model.arm.links])
+    total = float(lengths.sum())
+    outboard = np.cumsum(lengths[::-1])[::-1]
+    tip = 7e-3 * total if tip_tolerance is None else float(tip_tolerance)
+    return {"angle_tolerance": np.deg2rad(2.0) * total / outboard, "rate_tolerance": None,
             "tip_tolerance": tip,
             "energy_tolerance": 0.3 * 0.5 * 3 * last.EI / last.length**3 * tip**2}
+
+
+def default_torque_rate_tolerance(model, x_eq, torque_scale=None):
+    """Torque-rate tolerance of sampled designs: 0.3 τ_max ω₁ per joint (N m/s).
+
+    ω₁ is the first clamped natural frequency at the operating angles: the torque may rise to
+    its limit in about half a period of the first mode, which keeps the regulator from
+    kicking the structure with torque steps.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+    x_eq : ndarray (nx,)
+        Operating state.
+    torque_scale : array_like, optional
+        τ_max per joint; default the torque limits (1 N m where there is none).
+
+    Returns
+    -------
+    ndarray (n_joints,)
+    """
+    w1 = abs(float(model.natural_frequencies(clamped=True,
+                                              angles=x_eq[model.joint_indices])[0]))
+    lim = _limits(model) if torque_scale is None else _as_vector(torque_scale,
+                                                                   model.n_joints,
+                                                                   "torque_scale")
+    lim = np.where(np.isfinite(lim), lim, 1.0)
+    return 0.3 * lim * w1
 
 
 def bryson_weights(model, x_eq, tau_eq, angle_tolerance, rate_tolerance=None,
@@ -134,10 +191,10 @@ def bryson_weights(model, x_eq, tau_eq, angle_tolerance, rate_tolerance=None,
         Operating state.
     tau_eq : ndarray (n_joints,)
         Holding torque (for joints without a torque limit).
-    angle_tolerance : float
-        Acceptable joint-angle error (rad).
-    rate_tolerance : float, optional
-        Acceptable joint rate (rad/s); None: no rate term.
+    angle_tolerance : float or array_like
+        Acceptable joint-angle error (rad), or one per joint.
+    rate_tolerance : float or array_like, optional
+        Acceptable joint rate (rad/s), or one per joint; None: no rate term.
     tip_tolerance : float, optional
         Acceptable elastic tip deflection of each link (m); None: no tip term.
     energy_tolerance : float, optional
@@ -154,16 +211,25 @@ def bryson_weights(model, x_eq, tau_eq, angle_tolerance, rate_tolerance=None,
     nq, nu = model.nq, model.n_joints
     for v, what in ((angle_tolerance, "angle_tolerance"), (rate_tolerance, "rate_tolerance"),
                     (tip_tolerance, "tip_tolerance"), (energy_tolerance, "energy_tolerance")):
-        if v is not None and (isinstance(v, bool) or not np.isfinite(v) or v <= 0):
-            raise ModelInputError(f"{what} = {v!r} is not allowed: must be a finite number > 0")
+        if v is None:
+            continue
+        try:
+            arr = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            arr = np.array([np.nan])
+        if isinstance(v, bool) or arr.ndim > 1 or not np.all(np.isfinite(arr)) \
+                or np.any(arr <= 0) or (arr.ndim == 1 and arr.size not in (1, nu)):
+            raise ModelInputError(f"{what} = {v!r} is not allowed: must be a finite number > 0"
+                                  + (" (or one per joint)" if "angle" in what or "rate" in what
+                                     else ""))
     if angle_tolerance is None:
         raise ModelInputError("angle_tolerance = None is not allowed: give the acceptable "
                               "joint-angle error (rad)")
     Q = np.zeros((model.nx, model.nx))
     j = model.joint_indices
-    Q[j, j] = 1.0 / angle_tolerance**2
+    Q[j, j] = 1.0 / np.asarray(angle_tolerance, dtype=float)**2
     if rate_tolerance is not None:
-        Q[nq + j, nq + j] = 1.0 / rate_tolerance**2
+        Q[nq + j, nq + j] = 1.0 / np.asarray(rate_tolerance, dtype=float)**2
     if tip_tolerance is not None:
         C = link_tip_rows(model)
         Q += C.T @ C / tip_tolerance**2
@@ -201,7 +267,13 @@ class LQRResult:
     control_period : float or None
         Sampling period of a discrete design (None: continuous).
     controller : StateFeedbackController
-        u = τ* − K (x − x*), saturated at the torque limits, for :func:`flexarm_ocp.simulate`.
+        u = τ* − K (x − x*), saturated at the torque limits, for :func:`flexarm_ocp.simulate`;
+        with a torque-rate weight an
+        :class:`~flexarm_ocp.controllers.IncrementalFeedbackController`.
+    torque_gain : ndarray (n_joints, n_joints) or None
+        K_τ of the torque-rate-weighted sampled design (None otherwise).
+    torque_rate_tolerance : ndarray or None
+        Its torque-rate tolerances (N m/s).
     """
 
     gain: np.ndarray
@@ -214,6 +286,8 @@ class LQRResult:
     tau_eq: np.ndarray
     control_period: float | None
     controller: StateFeedbackController = field(repr=False)
+    torque_gain: np.ndarray | None = None
+    torque_rate_tolerance: np.ndarray | None = None
 
     def damping(self):
         """(wn, zeta) of the closed-loop poles, see :func:`pole_table`."""
@@ -251,13 +325,17 @@ def _weights(n, M, what):
 
 def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
         rate_tolerance=None, tip_tolerance=None, energy_tolerance=None, torque_scale=None,
-        control_period=None):
+        control_period=None, torque_rate_tolerance="auto"):
     """Linear-quadratic regulator about an equilibrium, with Bryson-rule default weights.
 
     Minimises ∫ δxᵀ Q δx + δτᵀ R δτ dt of the exact linearization (python-control ``lqr``),
     or, with ``control_period``, the sampled cost Σ of its zero-order-hold discretization
     (``c2d`` then ``dlqr``: the optimal gain for a digital controller that holds its output,
-    which stays stable where a continuous gain sampled too slowly would not).
+    which stays stable where a continuous gain sampled too slowly would not).  A sampled
+    design also weights the torque rate, ∫ τ̇ᵀ R_τ̇ τ̇ dt with R_τ̇ = diag(1/tol_τ̇²), by
+    augmenting the state with the held torque and taking its increment as the input (the
+    controller is then :class:`~flexarm_ocp.controllers.IncrementalFeedbackController`): the
+    regulator no longer answers an offset with a torque step that rings the structure.
 
     Parameters
     ----------
@@ -276,6 +354,10 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
         τ_max of R; default the torque limits.
     control_period : float, optional
         Design a sampled (discrete-time) regulator for this period (s).
+    torque_rate_tolerance : 'auto', float, array_like or None, optional
+        Acceptable torque rate (N m/s) of a sampled design: 'auto' (default)
+        :func:`default_torque_rate_tolerance`; None for no rate weight (plain state
+        feedback).  Ignored by continuous designs.
 
     Returns
     -------
@@ -293,11 +375,30 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     Q = Qb if Q is None else _weights(model.nx, Q, "Q")
     R = Rb if R is None else _weights(model.n_joints, R, "R")
     A, B = np.asarray(sys.A), np.asarray(sys.B)
-    K, S, E = _lqr_solve(A, B, Q, R, modal_basis(model, A, x), T)
-    ctrl = StateFeedbackController(K, x, tau, _limits(model), control_period=T,
-                                   name="lqr")
+    Tm = modal_basis(model, A, x)
+    rate = None
+    if T is not None and torque_rate_tolerance is not None:
+        if isinstance(torque_rate_tolerance, str):
+            if torque_rate_tolerance != "auto":
+                raise ModelInputError(f"torque_rate_tolerance = {torque_rate_tolerance!r} is "
+                                      "not allowed: use 'auto', None or a number > 0 (N m/s)")
+            rate = default_torque_rate_tolerance(model, x, torque_scale)
+        else:
+            rate = _as_vector(torque_rate_tolerance, model.n_joints, "torque_rate_tolerance")
+            if np.any(~np.isfinite(rate)) or np.any(rate <= 0):
+                raise ModelInputError("torque_rate_tolerance must be a finite number > 0 "
+                                      "(N m/s) for every joint")
+    if rate is None:
+        K, S, E = _lqr_solve(A, B, Q, R, Tm, T)
+        Kt = None
+        ctrl = StateFeedbackController(K, x, tau, _limits(model), control_period=T,
+                                       name="lqr")
+    else:
+        K, Kt, S, E = _rate_lqr_solve(A, B, Q, R, np.diag(1.0 / rate**2), Tm, T)
+        ctrl = IncrementalFeedbackController(K, Kt, x, tau, _limits(model), T, name="lqr")
     return LQRResult(gain=K, closed_loop_poles=_sorted_poles(E), Q=Q, R=R, S=S,
-                     sys=sys, x_eq=x, tau_eq=tau, control_period=T, controller=ctrl)
+                     sys=sys, x_eq=x, tau_eq=tau, control_period=T, controller=ctrl,
+                     torque_gain=Kt, torque_rate_tolerance=rate)
 
 
 # ----------------------------------------------------------------------------- LQG
@@ -421,6 +522,8 @@ def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
         raise ModelInputError(f"initial_angle_std = {initial_angle_std!r} is not allowed: "
                               "must be a finite number >= 0 (rad)")
     x, tau = operating_point(model, x_eq, tau_eq)
+    # the estimator feeds a memoryless gain: no torque-rate augmentation here
+    lqr_options = dict(lqr_options, torque_rate_tolerance=None)
     reg = lqr(model, x, Q, R, tau_eq=tau, control_period=T, **lqr_options)
     fn, names, kinds = output_function(model, measurements, gauge_offset)
     y_eq, C = (np.array(v) for v in fn(x))

@@ -256,13 +256,21 @@ class FlexibleArmModel:
                                         ["x", "tau"], ["M", "rhs"])
         # Forward dynamics: M is evaluated from SX, the linear solve is numeric (MX + sparse LDL),
         # which avoids forming a symbolic inverse of M (DESIGN §6).
-        xm = ca.MX.sym("x", self.nx)
-        um = ca.MX.sym("tau", self.n_joints)
-        Mm, rhs = self.mass_and_rhs(xm, um)
-        acc = ca.solve(Mm, rhs, "ldl")  # M is symmetric positive definite
-        self.forward_dynamics = ca.Function("forward_dynamics", [xm, um],
-                                            [ca.vertcat(xm[self.nq:], acc)],
-                                            ["x", "tau"], ["xdot"])
+        # Small (modally reduced) models instead get an SX Cholesky solve: a few hundred
+        # operations, and no MX call overhead (about 8 µs per call).
+        if self.nq <= _SYMBOLIC_SOLVE_MAX:
+            acc = _cholesky_solve(M, ca.mtimes(B, tau) - f)
+            self.forward_dynamics = ca.Function("forward_dynamics", [x, tau],
+                                                [ca.vertcat(self.dq, acc)],
+                                                ["x", "tau"], ["xdot"])
+        else:
+            xm = ca.MX.sym("x", self.nx)
+            um = ca.MX.sym("tau", self.n_joints)
+            Mm, rhs = self.mass_and_rhs(xm, um)
+            acc = ca.solve(Mm, rhs, "ldl")  # M is symmetric positive definite
+            self.forward_dynamics = ca.Function("forward_dynamics", [xm, um],
+                                                [ca.vertcat(xm[self.nq:], acc)],
+                                                ["x", "tau"], ["xdot"])
         self.energies = ca.Function("energies", [x],
                                     [self.kinetic_energy, self.gravity_energy,
                                      self.elastic_energy], ["x"], ["T", "Vg", "Ve"])
@@ -435,3 +443,26 @@ def _foreshortening_terms(lm, w, dw):
         s0 = s0 + 0.5 * ca.bilin(Ge, we, we)
         sd0 = sd0 + ca.bilin(Ge, we, dwe)
     return lm.rho * s2, lm.rho * sd2, lm.rho * cross
+
+
+#: models with at most this many coordinates solve M a = rhs symbolically (SX Cholesky)
+_SYMBOLIC_SOLVE_MAX = 8
+
+
+def _cholesky_solve(M, b):
+    """Solve M a = b for a symmetric positive definite SX matrix M by an unpivoted Cholesky
+    factorization L Lᵀ written out symbolically (stable for SPD matrices; n³/6 operations)."""
+    n = M.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = M[j, j] - sum((L[j][k] ** 2 for k in range(j)), ca.SX(0))
+        L[j][j] = ca.sqrt(d)
+        for i in range(j + 1, n):
+            L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), ca.SX(0))) / L[j][j]
+    y = [None] * n
+    for i in range(n):  # L y = b
+        y[i] = (b[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))) / L[i][i]
+    a = [None] * n
+    for i in reversed(range(n)):  # Lᵀ a = y
+        a[i] = (y[i] - sum((L[k][i] * a[k] for k in range(i + 1, n)), ca.SX(0))) / L[i][i]
+    return ca.vertcat(*a)

@@ -180,12 +180,20 @@ def test_lqr_stabilizes_every_preset(name):
         A, B = np.asarray(res.sys.A), np.asarray(res.sys.B)
         if period is None:
             assert np.linalg.eigvals(A - B @ res.gain).real.max() < 0
-        else:  # the sampled closed loop: |z| < 1
+        else:  # the sampled closed loop of the incremental law: |z| < 1
             d = ct.c2d(res.sys, period)
-            z = np.linalg.eigvals(np.asarray(d.A) - np.asarray(d.B) @ res.gain)
+            Ad, Bd = np.asarray(d.A), np.asarray(d.B)
+            Kx, Kt, nu = res.gain, res.torque_gain, m.n_joints
+            assert Kt is not None and res.controller.torque_gain is Kt
+            # ζ = [δx_k; δτ_{k-1}], δτ_k = (I − K_τ) δτ_{k-1} − K_x δx_k
+            Phi = np.block([[Ad - Bd @ Kx, Bd @ (np.eye(nu) - Kt)], [-Kx, np.eye(nu) - Kt]])
+            z = np.linalg.eigvals(Phi)
             assert np.abs(z).max() < 1
+            np.testing.assert_allclose(np.sort(np.abs(np.log(z.astype(complex)) / period)),
+                                       np.sort(np.abs(res.closed_loop_poles)), rtol=1e-6)
         wn, zeta = res.damping()
         assert np.all(zeta > 0)
+    res.controller.reset()
     u = res.controller(0.0, eq.x)
     np.testing.assert_allclose(u, eq.tau)  # holds the equilibrium
     big = res.controller(0.0, eq.x + 10 * np.eye(m.nx)[0])
@@ -210,21 +218,29 @@ def _closed_loop(m, eq, controller, period, t_final):
     return step_metrics(res, m, eq), res
 
 
-@pytest.mark.parametrize("name", ["paper", "lab-rig"])
-def test_lqr_beats_rigid_pd_on_nonlinear_model(name):
-    """From a 10° offset the digital LQR (2 ms period) settles sooner than the continuous
-    rigid-arm PD baseline and deflects the tip less."""
+@pytest.mark.parametrize("name, t_final, tip", [("paper", 2.0, None), ("lab-rig", 2.0, None),
+                                               ("two-link", 10.0, 3.5e-3)])
+def test_lqr_beats_rigid_pd_on_nonlinear_model(name, t_final, tip):
+    """From a 10° offset the digital LQR (2 ms period, torque-rate weighted) settles sooner
+    than the continuous rigid-arm PD baseline and deflects the tip less.  Default tolerances,
+    except on the floppy two-link arm (first clamped mode 0.3 Hz): there the default settles
+    in 5.6 s against PD's 8.4 s but peaks at 1.05 mm against 0.76 mm, and half the default tip
+    tolerance (3.5 mm instead of 7 mm) is better in both."""
     m = model(name)
     eq = equilibrium(m, operating_angles(m))
-    reg = lqr(m, eq, control_period=2e-3)
-    lq, _ = _closed_loop(m, eq, reg.controller, 2e-3, 2.0)
-    pd, _ = _closed_loop(m, eq, pd_controller(m, eq), None, 2.0)
+    reg = lqr(m, eq, control_period=2e-3, tip_tolerance=tip)
+    assert reg.torque_gain is not None
+    lq, res = _closed_loop(m, eq, reg.controller, 2e-3, t_final)
+    pd, _ = _closed_loop(m, eq, pd_controller(m, eq), None, t_final)
     print(f"\n{name}: LQR settling {lq['settling_time_s']:.3f} s, peak tip deflection "
           f"{lq['peak_tip_deflection_m'] * 1e3:.2f} mm; PD settling {pd['settling_time_s']:.3f} s,"
           f" peak {pd['peak_tip_deflection_m'] * 1e3:.2f} mm")
     assert lq["settling_time_s"] is not None and pd["settling_time_s"] is not None
     assert lq["settling_time_s"] < 0.95 * pd["settling_time_s"]
     assert lq["peak_tip_deflection_m"] < 0.9 * pd["peak_tip_deflection_m"]
+    # the torque-rate weight: no torque step bigger than the rate tolerance allows
+    steps = np.abs(np.diff(res.tau, axis=0)).max(axis=0) / 2e-3
+    assert np.all(steps < 10 * reg.torque_rate_tolerance)
 
 
 def test_lqr_settles_two_link_nonlinear():

@@ -24,11 +24,13 @@ def test_lqr_json_has_gain_rows_and_stable_poles(capsys):
     nx = len(data["states"])
     assert nx == 2 * (2 * (1 + 2 * 2))
     assert len(data["gain"]) == 2 and all(len(row) == nx for row in data["gain"])
+    # the sampled design carries the held torques as states (torque-rate weight)
+    assert len(data["torque_gain"]) == 2 and all(len(row) == 2 for row in data["torque_gain"])
     poles = np.array(data["closed_loop_poles"])
-    assert poles.shape == (nx, 2)
+    assert poles.shape == (nx + 2, 2)
     assert np.all(poles[:, 0] < 0)
     assert data["control_period_s"] == 0.001
-    assert len(data["damping_ratio"]) == nx and min(data["damping_ratio"]) > 0
+    assert len(data["damping_ratio"]) == nx + 2 and min(data["damping_ratio"]) > 0
     assert "settling_time_s" not in data
 
 

@@ -81,7 +81,7 @@ def _q_matrix(model, eq, args):
     from ..design import bryson_weights, default_tolerances
     d = default_tolerances(model, args.tip_tolerance)
     at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
-    if at <= 0:
+    if args.angle_tolerance is not None and at <= 0:
         raise UsageError(f"--angle-tolerance {math.degrees(at):g}deg is not allowed: "
                          "must be > 0")
     Q, R = bryson_weights(model, eq.x, eq.tau, at, None, d["tip_tolerance"],
@@ -125,6 +125,8 @@ def run(args) -> int:
            "control_period_s": args.control_period,
            "inputs": list(model.input_names), "states": list(model.state_names),
            "gain": [[float(v) for v in row] for row in res.gain],
+           "torque_gain": (None if res.torque_gain is None
+                           else [[float(v) for v in row] for row in res.torque_gain]),
            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
            "natural_frequency_rad_s": [float(w) for w in wn],
            "damping_ratio": [float(z) for z in zeta]}
@@ -162,7 +164,11 @@ def run(args) -> int:
     angles = ", ".join(f"{math.degrees(a):.4g}deg" for a in eq.angles)
     print(f"{arm.name}: LQR ({kind}) about the equilibrium at {angles}, holding torque "
           + ", ".join(f"{t:.4g} N m" for t in eq.tau))
-    print("gain K (u = tau* - K (x - x*)):")
+    if res.torque_gain is None:
+        print("gain K (u = tau* - K (x - x*)):")
+    else:
+        print("gain K of the torque-rate-weighted law "
+              "(u_k = tau* + du_(k-1) - K_tau du_(k-1) - K (x_k - x*), du = u - tau*):")
     width = max(len(n) for n in model.state_names)
     print(" " * (width + 2) + "".join(f"{n:>14}" for n in model.input_names))
     for j, name in enumerate(model.state_names):
@@ -175,6 +181,9 @@ def run(args) -> int:
             continue  # print each conjugate pair once
         print(f"  {p.real:12.5g}  {p.imag:12.5g}  {w:11.5g}  {w / (2 * np.pi):9.4g}  "
               f"{z:7.4f}")
+    if res.torque_gain is not None:
+        print("torque gain K_tau (rows: inputs): "
+              + "; ".join(", ".join(f"{v:.5g}" for v in row) for row in res.torque_gain))
     if args.simulate is not None:
         print(f"nonlinear closed loop from a {math.degrees(args.offset):g}deg offset, "
               f"{args.simulate:g} s (settling: 2 % band on joint angles and tip position):")
