@@ -251,15 +251,15 @@ class FlexibleArmModel:
         resid = ca.mtimes(M, a) + f - ca.mtimes(B, tau)
         self.implicit_dynamics = ca.Function("implicit_dynamics", [x, a, tau], [resid],
                                              ["x", "a", "tau"], ["residual"])
-        self.mass_and_rhs = ca.Function("mass_and_rhs", [x, tau],
-                                        [M, ca.mtimes(B, tau) - f],
+        Mc, rhs = ca.cse([M, ca.mtimes(B, tau) - f])  # merge repeated subexpressions
+        self.mass_and_rhs = ca.Function("mass_and_rhs", [x, tau], [Mc, rhs],
                                         ["x", "tau"], ["M", "rhs"])
         # Forward dynamics: M is evaluated from SX, the linear solve is numeric (MX + sparse LDL),
         # which avoids forming a symbolic inverse of M (DESIGN §6).
         # Small (modally reduced) models instead get an SX Cholesky solve: a few hundred
         # operations, and no MX call overhead (about 8 µs per call).
         if self.nq <= _SYMBOLIC_SOLVE_MAX:
-            acc = _cholesky_solve(M, ca.mtimes(B, tau) - f)
+            acc = ca.cse(_cholesky_solve(M, ca.mtimes(B, tau) - f))  # shared subexpressions
             self.forward_dynamics = ca.Function("forward_dynamics", [x, tau],
                                                 [ca.vertcat(self.dq, acc)],
                                                 ["x", "tau"], ["xdot"])
