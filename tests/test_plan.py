@@ -176,3 +176,27 @@ def test_plan_npz_and_csv_round_trip(tmp_path):
     x, tau = p.sample(back["t"])
     np.testing.assert_allclose(back["x"], x, atol=1e-12)
     np.testing.assert_allclose(back["tau"], tau, atol=1e-12)
+
+
+@pytest.mark.parametrize("free_time", [False, True])
+def test_assembled_derivatives_equal_casadi_ad(free_time):
+    """The per-interval Hessian, constraint Jacobian and gradient handed to IPOPT equal
+    CasADi's AD of the whole NLP at a random point (fixed and free time)."""
+    import casadi as ca
+    model = fa.FlexibleArmModel("two-link", elements=1)
+    goal = np.full(2, 0.5)
+    kw = {"free_time": True} if free_time else {"duration": 3 * rigid_minimum_time(model, goal)}
+    p = plan(model, goal=goal, intervals=6, verify=False, baseline=False, **kw)
+    tr = p._outcome.transcription
+    rng = np.random.default_rng(1)
+    x, lam_f, lam_g = rng.normal(size=tr.layout.n), 0.7, rng.normal(size=tr.ng)
+    none = ca.DM(0, 1)
+    L = lam_f * tr.J + ca.dot(ca.MX(lam_g), tr.g)
+    ref = ca.Function("ref", [tr.w], [ca.triu(ca.hessian(L, tr.w)[0]),
+                                      ca.jacobian(tr.g, tr.w), ca.gradient(tr.J, tr.w)])(x)
+    H = tr.hessian()(x, none, lam_f, lam_g)
+    _, Jg = tr.jacobian()(x, none)
+    _, gf = tr.gradient()(x, none)
+    for mine, theirs in ((H, ref[0]), (Jg, ref[1]), (gf, ref[2])):
+        a, b = np.array(ca.densify(mine)), np.array(ca.densify(theirs))
+        assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))

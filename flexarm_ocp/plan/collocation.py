@@ -221,7 +221,8 @@ class Transcription:
             k += nu
         lay.T = slice(k, k + 1)
         self.layout = lay
-        F = self._interval_function().map(N)
+        self._interval = self._interval_function()
+        F = self._interval.map(N)
         X0 = ca.horzcat(*[w[lay.X[i]] for i in range(N)])
         XN = ca.horzcat(*[w[lay.X[i + 1]] for i in range(N)])
         Xc = ca.horzcat(*[ca.reshape(w[lay.Xc[i]], nxs, d) for i in range(N)])
@@ -231,12 +232,47 @@ class Transcription:
         g_col, g_dyn, X_end, cost = F(X0, Xc, Ac, U, ca.repmat(T, 1, N))
         g = [ca.vec(g_col), ca.vec(g_dyn), ca.vec(X_end - XN)]
         J = ca.sum2(cost)
-        if s.free_time:
-            J += s.w_time * T * self.scales.T / s.T_ref
+        self._time_cost_rate = s.w_time * self.scales.T / s.T_ref if s.free_time else 0.0
+        J += self._time_cost_rate * T
         self.w = w
         self.J = J
         self.g = ca.vertcat(*g)
         self.ng = self.g.shape[0]
+
+    def hessian(self):
+        """The exact Hessian of the Lagrangian, assembled interval by interval (once).
+
+        Returns
+        -------
+        casadi.Function
+            (x, p, lam_f, lam_g) → upper triangle of ∇²(lam_f J + lam_gᵀ g); see
+            :mod:`flexarm_ocp.plan.hessian`.
+        """
+        if getattr(self, "_hessian", None) is None:
+            from .hessian import lagrangian_hessian
+            self._hessian = lagrangian_hessian(self._interval, self.layout,
+                                               self.settings.intervals, self.layout.n,
+                                               self.ng)
+        return self._hessian
+
+    def jacobian(self):
+        """(x, p) → (g, ∂g/∂x), assembled interval by interval (once); see
+        :mod:`flexarm_ocp.plan.hessian`."""
+        if getattr(self, "_jacobian", None) is None:
+            from .hessian import constraint_jacobian
+            self._jacobian = constraint_jacobian(
+                self._interval, self.layout, self.settings.intervals, self.layout.n,
+                ca.Function("g", [self.w], [self.g]))
+        return self._jacobian
+
+    def gradient(self):
+        """(x, p) → (f, ∇f), assembled interval by interval (once)."""
+        if getattr(self, "_gradient", None) is None:
+            from .hessian import objective_gradient
+            self._gradient = objective_gradient(
+                self._interval, self.layout, self.settings.intervals, self.layout.n,
+                ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]))
+        return self._gradient
 
     def solver(self, opts=None):
         """Create (once) the IPOPT solver of this NLP.
@@ -261,6 +297,9 @@ class Transcription:
                     # permutation make its KKT solves inaccurate here (IPOPT then stalls
                     # with inertia corrections), so they are switched off
                     "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
+            base["hess_lag"] = self.hessian()
+            base["jac_g"] = self.jacobian()
+            base["grad_f"] = self.gradient()
             base.update(opts)
             cache[key] = ca.nlpsol("plan", "ipopt", {"x": self.w, "f": self.J, "g": self.g},
                                    base)

@@ -1,0 +1,188 @@
+"""Exact Hessian of the collocation Lagrangian, assembled interval by interval.
+
+The NLP of :class:`~flexarm_ocp.plan.collocation.Transcription` is a sum over intervals: the
+cost and the collocation and dynamics rows of interval k depend only on its own variables
+z_k = (X_k, X^c_k, A_k, U_k, T), and the continuity rows are linear.  So
+
+    ∇²_w (σ J + λᵀ g) = Σ_k P_kᵀ ∇²_z (σ J_k + λ_kᵀ g_k) P_k,
+
+with P_k the selection of z_k in w.  Letting CasADi differentiate the whole MX graph instead
+colours the global Hessian and evaluates the interval function's second derivatives once per
+colour, which on these problems dominated the solve (0.2 s per Hessian for the two-link arm, 4
+elements, N = 100).  Here the interval's Hessian is one SX function, generated once, mapped
+over the N intervals, and its nonzeros are scattered into the global upper triangle by one
+sparse matrix product.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+
+def interval_indices(layout, k):
+    """Global indices of interval k's variables, in the order of the interval function's inputs
+    (X0, vec(Xc), vec(Ac), U, T)."""
+    parts = [layout.X[k], layout.Xc[k], layout.A[k], layout.U[k], layout.T]
+    return np.concatenate([np.arange(s.start, s.stop) for s in parts])
+
+
+def lagrangian_hessian(interval, layout, N, n, ng):
+    """The ``hess_lag`` function of ``casadi.nlpsol``: (x, p, lam_f, lam_g) → triu ∇²L.
+
+    Parameters
+    ----------
+    interval : casadi.Function
+        (X0, Xc, Ac, U, T) → (g_col, g_dyn, X_end, cost) of one interval (SX).
+    layout : Layout
+        Positions of the variables in the decision vector.
+    N : int
+        Number of intervals.
+    n, ng : int
+        Number of variables and of constraints.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    ins = interval.sx_in()
+    z = ca.vertcat(*[ca.vec(v) for v in ins])
+    g_col, g_dyn, _, cost = interval.call(ins)
+    lam_f = ca.SX.sym("lam_f")
+    lam_col = ca.SX.sym("lam_col", g_col.numel())
+    lam_dyn = ca.SX.sym("lam_dyn", g_dyn.numel())
+    L = lam_f * cost + ca.dot(lam_col, ca.vec(g_col)) + ca.dot(lam_dyn, ca.vec(g_dyn))
+    H = ca.triu(ca.hessian(L, z)[0])
+    Hs = H.sparsity()
+    rows, cols = Hs.get_triplet()
+    rows, cols = np.asarray(rows), np.asarray(cols)
+    local = ca.Function("interval_hessian", [z, lam_f, lam_col, lam_dyn], [H.nz[:]])
+    nnz = rows.size
+    # global positions of every interval's nonzeros, in the upper triangle
+    R, C = [], []
+    for k in range(N):
+        idx = interval_indices(layout, k)
+        r, c = idx[rows], idx[cols]
+        R.append(np.minimum(r, c))
+        C.append(np.maximum(r, c))
+    R, C = np.concatenate(R), np.concatenate(C)
+    glob = sp.csc_matrix((np.ones(R.size), (R, C)), shape=(n, n))
+    glob.sum_duplicates()
+    glob.sort_indices()
+    sparsity = ca.Sparsity(n, n, glob.indptr.tolist(), glob.indices.tolist())
+    # position of each (row, col) in the global nonzero vector (CSC order)
+    key = np.asarray(C, dtype=np.int64) * n + np.asarray(R, dtype=np.int64)
+    gcols = np.repeat(np.arange(n), np.diff(glob.indptr))
+    gkey = gcols.astype(np.int64) * n + glob.indices.astype(np.int64)
+    pos = np.searchsorted(gkey, key)
+    scatter = sp.csc_matrix((np.ones(pos.size), (pos, np.arange(pos.size))),
+                            shape=(gkey.size, pos.size))
+    S = ca.DM(ca.Sparsity(scatter.shape[0], scatter.shape[1], scatter.indptr.tolist(),
+                          scatter.indices.tolist()), scatter.data)
+
+    x = ca.MX.sym("x", n)
+    p = ca.MX.sym("p", 0, 1)
+    lf = ca.MX.sym("lam_f")
+    lg = ca.MX.sym("lam_g", ng)
+    nc, nd = g_col.numel(), g_dyn.numel()
+    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    LC = ca.reshape(lg[:nc * N], nc, N)
+    LD = ca.reshape(lg[nc * N:(nc + nd) * N], nd, N)
+    vals = local.map(N)(Z, ca.repmat(lf, 1, N), LC, LD)        # (nnz, N)
+    hval = ca.mtimes(S, ca.vec(vals))
+    out = ca.MX(sparsity, hval) if nnz else ca.MX(sparsity)
+    return ca.Function("nlp_hess_l", [x, p, lf, lg], [out],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def constraint_jacobian(interval, layout, N, n, g_function):
+    """The ``jac_g`` function of ``casadi.nlpsol``: (x, p) → (g, ∂g/∂x), assembled per interval.
+
+    Rows of g: every interval's collocation rows, then every interval's dynamics rows, then
+    the continuity rows X_end,k − X_{k+1} (see ``Transcription._build``).  Each interval's
+    rows depend on its own variables only, so the Jacobian is the mapped SX Jacobian of one
+    interval scattered into place, plus −I on X_{k+1} in the continuity rows.
+
+    Parameters
+    ----------
+    interval : casadi.Function
+        The interval function (SX).
+    layout : Layout
+    N, n : int
+        Number of intervals and of variables.
+    g_function : casadi.Function
+        x → g (the NLP's constraints).
+
+    Returns
+    -------
+    casadi.Function
+    """
+    ins = interval.sx_in()
+    z = ca.vertcat(*[ca.vec(v) for v in ins])
+    g_col, g_dyn, x_end, _ = interval.call(ins)
+    rows_local = ca.vertcat(ca.vec(g_col), ca.vec(g_dyn), ca.vec(x_end))
+    J = ca.jacobian(rows_local, z)
+    r, c = (np.asarray(v) for v in J.sparsity().get_triplet())
+    local = ca.Function("interval_jacobian", [z], [J.nz[:]])
+    nc, nd, ne = g_col.numel(), g_dyn.numel(), x_end.numel()
+    ng = (nc + nd + ne) * N
+    R, C = [], []
+    for k in range(N):
+        idx = interval_indices(layout, k)
+        row_map = np.concatenate([k * nc + np.arange(nc), nc * N + k * nd + np.arange(nd),
+                                  (nc + nd) * N + k * ne + np.arange(ne)])
+        R.append(row_map[r])
+        C.append(idx[c])
+    # −I on the next boundary state in the continuity rows (constant)
+    eye_r = np.concatenate([(nc + nd) * N + k * ne + np.arange(ne) for k in range(N)])
+    eye_c = np.concatenate([np.arange(layout.X[k + 1].start, layout.X[k + 1].stop)
+                            for k in range(N)])
+    R = np.concatenate(R + [eye_r])
+    C = np.concatenate(C + [eye_c])
+    m = sp.csc_matrix((np.arange(1, R.size + 1, dtype=float), (R, C)), shape=(ng, n))
+    m.sort_indices()
+    order = m.data.astype(np.int64) - 1          # which triplet each CSC nonzero is
+    sparsity = ca.Sparsity(ng, n, m.indptr.tolist(), m.indices.tolist())
+    x = ca.MX.sym("x", n)
+    p = ca.MX.sym("p", 0, 1)
+    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    vals = ca.vertcat(ca.vec(local.map(N)(Z)), -ca.DM.ones(eye_r.size))
+    jac = ca.MX(sparsity, vals[order.tolist()])
+    return ca.Function("nlp_jac_g", [x, p], [g_function(x), jac], ["x", "p"],
+                       ["g", "jac_g_x"])
+
+
+def objective_gradient(interval, layout, N, n, f_function):
+    """The ``grad_f`` function of ``casadi.nlpsol``: (x, p) → (f, ∇f), assembled per interval
+    (the cost is Σ_k J_k(z_k) plus a term linear in T, whose gradient ``f_function`` gives by
+    difference: ∇f = Σ_k P_kᵀ ∇J_k + ∂(f − Σ_k J_k)/∂T e_T).
+
+    Parameters
+    ----------
+    interval : casadi.Function
+    layout : Layout
+    N, n : int
+    f_function : casadi.Function
+        x → (f, the linear-in-T part of f) of the NLP.
+
+    Returns
+    -------
+    casadi.Function
+    """
+    ins = interval.sx_in()
+    z = ca.vertcat(*[ca.vec(v) for v in ins])
+    cost = interval.call(ins)[3]
+    local = ca.Function("interval_gradient", [z], [ca.gradient(cost, z)])
+    idx = np.concatenate([interval_indices(layout, k) for k in range(N)])
+    scatter = sp.csc_matrix((np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size))
+    S = ca.DM(ca.Sparsity(n, idx.size, scatter.indptr.tolist(), scatter.indices.tolist()),
+              scatter.data)
+    x = ca.MX.sym("x", n)
+    p = ca.MX.sym("p", 0, 1)
+    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    f, dfdT = f_function(x)
+    grad = ca.mtimes(S, ca.vec(local.map(N)(Z)))
+    e_T = np.zeros(n)
+    e_T[layout.T.start] = 1.0
+    return ca.Function("nlp_grad_f", [x, p], [f, grad + dfdT * ca.DM(e_T)], ["x", "p"],
+                       ["f", "grad_f_x"])
