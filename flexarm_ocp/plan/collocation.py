@@ -246,10 +246,10 @@ class Transcription:
         -------
         casadi.Function
             (x, p, lam_f, lam_g) → upper triangle of ∇²(lam_f J + lam_gᵀ g); see
-            :mod:`flexarm_ocp.plan.hessian`.
+            :mod:`flexarm_ocp.plan.derivatives`.
         """
         if getattr(self, "_hessian", None) is None:
-            from .hessian import lagrangian_hessian
+            from .derivatives import lagrangian_hessian
             self._hessian = lagrangian_hessian(self._interval, self.layout,
                                                self.settings.intervals, self.layout.n,
                                                self.ng)
@@ -257,9 +257,9 @@ class Transcription:
 
     def jacobian(self):
         """(x, p) → (g, ∂g/∂x), assembled interval by interval (once); see
-        :mod:`flexarm_ocp.plan.hessian`."""
+        :mod:`flexarm_ocp.plan.derivatives`."""
         if getattr(self, "_jacobian", None) is None:
-            from .hessian import constraint_jacobian
+            from .derivatives import constraint_jacobian
             self._jacobian = constraint_jacobian(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
                 ca.Function("g", [self.w], [self.g]))
@@ -268,7 +268,7 @@ class Transcription:
     def gradient(self):
         """(x, p) → (f, ∇f), assembled interval by interval (once)."""
         if getattr(self, "_gradient", None) is None:
-            from .hessian import objective_gradient
+            from .derivatives import objective_gradient
             self._gradient = objective_gradient(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
                 ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]))

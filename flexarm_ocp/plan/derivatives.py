@@ -1,4 +1,5 @@
-"""Exact Hessian of the collocation Lagrangian, assembled interval by interval.
+"""Exact derivatives of the collocation NLP (Hessian of the Lagrangian, constraint Jacobian,
+objective gradient), assembled interval by interval.
 
 The NLP of :class:`~flexarm_ocp.plan.collocation.Transcription` is a sum over intervals: the
 cost and the collocation and dynamics rows of interval k depend only on its own variables
