@@ -20,6 +20,7 @@ from .linear import OUTPUTS, equilibrium, linearize
 from .design import LQGResult, LQRResult, lqg, lqr, pd_controller
 from .controllers import SampledLQGController, StateFeedbackController, step_metrics
 from .plan import PlanInputError, PlanResult, plan, rigid_minimum_time
+from .tracking import PlanTracker, plan_tracker, state_map
 
 __version__ = "0.1.0"
 
@@ -31,4 +32,5 @@ __all__ = [
     "equilibrium", "linearize", "OUTPUTS", "lqr", "lqg", "pd_controller", "LQRResult",
     "LQGResult", "StateFeedbackController", "SampledLQGController", "step_metrics",
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
+    "plan_tracker", "PlanTracker", "state_map",
 ]
