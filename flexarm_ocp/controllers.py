@@ -54,7 +54,7 @@ class StateFeedbackController:
         """Nothing to reset (memoryless); present for the simulate protocol."""
 
     def __repr__(self):
-        return f"StateFeedbackController({self.name!r}, n_joints={self.gain.shape[0]})"
+        return f"{type(self).__name__}({self.name!r}, n_joints={self.gain.shape[0]})"
 
 
 class IncrementalFeedbackController(StateFeedbackController):

@@ -200,3 +200,28 @@ def test_assembled_derivatives_equal_casadi_ad(free_time):
     for mine, theirs in ((H, ref[0]), (Jg, ref[1]), (gf, ref[2])):
         a, b = np.array(ca.densify(mine)), np.array(ca.densify(theirs))
         assert np.max(np.abs(a - b)) <= 1e-12 * max(1.0, np.max(np.abs(b)))
+
+
+def test_warm_start_across_planning_mode_counts():
+    """A plan with other planning coordinates (another mode count) still warm-starts: its
+    states are carried over through the user coordinates."""
+    model = _paper(4)
+    one = plan(model, goal=np.pi / 2, duration=1.0, intervals=40, verify=False, plan_modes=1)
+    cold = plan(model, goal=np.pi / 2, duration=1.0, intervals=40, verify=False, plan_modes=2)
+    warm = plan(model, goal=np.pi / 2, duration=1.0, intervals=40, verify=False, plan_modes=2,
+                warm_start=one)
+    assert one._pm.nq != warm._pm.nq and warm.success
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
+    with pytest.raises(PlanInputError) as info:
+        plan(fa.FlexibleArmModel("paper", elements=2), goal=np.pi / 2, duration=1.0,
+             intervals=40, verify=False, warm_start=one)
+    assert "same coordinates" in str(info.value)
+
+
+def test_replay_hold_is_used_and_checked():
+    p = plan(_paper(1), goal=np.pi / 2, duration=1.0, intervals=30, replay_hold=1.0,
+             baseline=False)
+    assert p.replay_hold == 1.0
+    assert p.replay.simulation.t[-1] <= p.duration + 1.0 + 1e-9
+    with pytest.raises(PlanInputError):
+        plan(_paper(1), goal=np.pi / 2, duration=1.0, replay_hold=-1.0)

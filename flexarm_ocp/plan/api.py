@@ -192,6 +192,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     t_start = time.perf_counter()
     req = validate(model, goal, start, duration, free_time, torque_limit, torque_rate_limit,
                    angle_limits, intervals, degree, scheme)
+    if isinstance(replay_hold, bool) or not isinstance(replay_hold, (int, float)) \
+            or not np.isfinite(replay_hold) or replay_hold <= 0:
+        raise PlanInputError(f"replay_hold = {replay_hold!r} is not allowed: must be a finite "
+                             "number of seconds > 0")
     w = dict(DEFAULT_WEIGHTS)
     if req.free_time:
         w.update({"effort": 1e-3, "rate": 1e-6})
@@ -234,7 +238,12 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     guess, sc = flexible_guess(pm, rigid, req, T_guess)
     scales = flexible_scales(pm, guess, req, T_guess, eq_s)
     if warm_start is not None:
-        guess = flexible_guess(pm, rigid, req, T_guess, warm_start)[0]
+        if getattr(warm_start, "model", None) is None or warm_start.model.nq != model.nq \
+                or warm_start.model.n_joints != model.n_joints:
+            raise PlanInputError("warm_start must be a plan of a model with the same "
+                                 f"coordinates ({model.nq}); plan the new arm cold, or "
+                                 "warm-start from a plan of the same element counts")
+        guess = flexible_guess(pm, rigid, req, T_guess, warm_start, to_user)[0]
     # objective normalised by the rigid plan's torque size, so it is of order one
     tau_ref = np.maximum(np.max(np.abs(rigid.sol["X"][:, 2 * rs.nq:]), axis=0),
                          1e-3 * np.where(np.isfinite(req.torque_limit), req.torque_limit, 1.0))

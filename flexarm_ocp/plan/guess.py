@@ -8,7 +8,7 @@ from .collocation import Scales
 from .systems import quasi_static_fill
 
 
-def flexible_guess(pm, rigid, req, T, warm_start=None):
+def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     """Physical initial guess on the flexible collocation grid.
 
     Parameters
@@ -23,6 +23,10 @@ def flexible_guess(pm, rigid, req, T, warm_start=None):
         Duration of the guess.
     warm_start : PlanResult, optional
         An earlier plan; when given its trajectory (resampled onto this grid) is the guess.
+    to_user : ndarray (nq_user, nq), optional
+        Planning → user coordinates of ``pm``; needed when the warm start was planned with
+        other planning coordinates (another mode count): its states are carried over through
+        the user coordinates (least squares onto this basis).
 
     Returns
     -------
@@ -42,6 +46,13 @@ def flexible_guess(pm, rigid, req, T, warm_start=None):
         sc = Tw / T
         Xb, _ = warm_start._plan_state(tb * sc)
         Xcc, Ac = warm_start._plan_state(tc.ravel() * sc)
+        nw = warm_start._pm.nq
+        if nw != nq or (to_user is not None and not np.array_equal(warm_start._to_user,
+                                                                    to_user)):
+            P = np.linalg.pinv(to_user) @ warm_start._to_user   # warm planning → this one
+            Xb, Xcc = (np.hstack([X[:, :nw] @ P.T, X[:, nw:2 * nw] @ P.T, X[:, 2 * nw:]])
+                       for X in (Xb, Xcc))
+            Ac = Ac @ P.T
         Xb[:, nq:2 * nq] /= sc
         Xcc[:, nq:2 * nq] /= sc
         Ac = Ac / sc**2

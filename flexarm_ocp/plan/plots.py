@@ -18,14 +18,13 @@ def plot_plan(plan, path=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    from ..plots import _figure
     from ..results import atomic_path
     t, x, tau = plan.fine_grid()
     j = plan.model.joint_indices
-    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    # an Agg-backed Figure: no pyplot state, so a notebook's inline backend is left alone
+    fig = _figure(figsize=(8, 8))
+    ax = fig.subplots(3, 1, sharex=True)
     for i, col in enumerate(j):
         ax[0].plot(t, np.degrees(x[:, col]), label=f"θ{i + 1} plan")
         ax[1].plot(t, tau[:, i], label=f"τ{i + 1} plan")
@@ -57,7 +56,8 @@ def plot_plan(plan, path=None):
     ax[0].set_title(title, fontsize=10)
     for a in ax:
         a.grid(True, alpha=0.3)
-        a.legend(fontsize=8, loc="best")
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=8, loc="best")
     fig.tight_layout()
     if path is not None:
         with atomic_path(path) as tmp:

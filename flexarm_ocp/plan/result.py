@@ -75,6 +75,7 @@ class PlanResult:
         self = cls()
         self.model, self._pm, self._to_user, self._outcome = model, pm, to_user, out
         self.request, self.weights = req, weights
+        self.replay_hold = float(replay_hold)
         self.success = bool(out.success)
         self.status = out.status
         self.iterations = out.iterations
@@ -181,7 +182,7 @@ class PlanResult:
         req = self.request
         fine, note = fine_model(self.model, req.start)
         self.verification_model, self.verification_note = fine, note
-        hold = 3.0
+        hold = self.replay_hold
         self.replay = replay(fine, self.t_knots, self.tau_knots, req.start, req.goal,
                              self.angles_at, hold=hold)
         self.residual_vibration = self.replay.residual_vibration
