@@ -18,7 +18,8 @@ from .results import SimulationResult, read_trajectory_csv, write_trajectory_csv
 from .simulate import METHODS, simulate
 from .linear import OUTPUTS, equilibrium, linearize
 from .design import LQGResult, LQRResult, lqg, lqr, pd_controller
-from .controllers import SampledLQGController, StateFeedbackController, step_metrics
+from .controllers import (IncrementalFeedbackController, SampledLQGController,
+                          StateFeedbackController, step_metrics)
 from .plan import PlanInputError, PlanResult, plan, rigid_minimum_time
 from .tracking import PlanTracker, plan_tracker, state_map
 
@@ -30,7 +31,8 @@ __all__ = [
     "FlexarmError", "ArmConfigError", "ModelInputError",
     "simulate", "METHODS", "SimulationResult", "write_trajectory_csv", "read_trajectory_csv",
     "equilibrium", "linearize", "OUTPUTS", "lqr", "lqg", "pd_controller", "LQRResult",
-    "LQGResult", "StateFeedbackController", "SampledLQGController", "step_metrics",
+    "LQGResult", "StateFeedbackController", "IncrementalFeedbackController",
+    "SampledLQGController", "step_metrics",
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
     "plan_tracker", "PlanTracker", "state_map",
 ]
