@@ -18,9 +18,15 @@ def xdot_us(model):
     return best_time(lambda: model.xdot(x, tau), repeat=7, number=2000) * 1e6
 
 
-def spin_up(model, t_final=20.0):
+def spin_up(model, t_final=20.0, samples=None):
+    """Wall time of the 20 s spin-up: the profile as a Python callable, or (``samples``) as
+    that many samples of its angle, which simulate turns into an in-graph C² spline."""
     w1 = model.natural_frequencies(clamped=True)[0]
     motion = fa.profiles.spin_up(1.5 * w1, 2.0)
+    if samples:
+        ts = np.linspace(0.0, t_final, samples)
+        motion = (ts, np.array([motion(t)[0] for t in ts]))
+    fa.simulate(model, 0.05, joint_motion=motion, output_dt=0.01)  # build once
     t0 = time.perf_counter()
     res = fa.simulate(model, t_final, joint_motion=motion, output_dt=0.01)
     return time.perf_counter() - t0, res.success
@@ -30,11 +36,14 @@ def main():
     arm = fa.load_arm("paper", elements=8).replace(gravity=0.0).with_link(0, damping=2e-3)
     stiff = fa.FlexibleArmModel(arm, geometric_stiffening=True)
     red = fa.FlexibleArmModel("two-link", elements=8, modes=2)
-    wall, ok = spin_up(stiff)
+    wall_cb, ok_cb = spin_up(stiff)
+    wall, ok = spin_up(stiff, samples=1001)
     rows = [{"case": "one link, 8 el, stiffening: xdot", "value": xdot_us(stiff), "unit": "us"},
             {"case": "two-link, 2 modes/link: xdot", "value": xdot_us(red), "unit": "us"},
-            {"case": "20 s spin-up, one link 8 el, stiffening", "value": wall, "unit": "s",
-             "success": ok}]
+            {"case": "20 s spin-up, one link 8 el, stiffening (1001 angle samples)",
+             "value": wall, "unit": "s", "success": ok},
+            {"case": "same, profile as a Python callable", "value": wall_cb, "unit": "s",
+             "success": ok_cb}]
     targets = [
         {"what": rows[0]["case"], "target": "< 30 us", "measured": f"{rows[0]['value']:.1f} us",
          "met": rows[0]["value"] < 30},
