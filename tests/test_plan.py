@@ -225,3 +225,17 @@ def test_replay_hold_is_used_and_checked():
     assert p.replay.simulation.t[-1] <= p.duration + 1.0 + 1e-9
     with pytest.raises(PlanInputError):
         plan(_paper(1), goal=np.pi / 2, duration=1.0, replay_hold=-1.0)
+
+
+def test_durations_near_the_rigid_bound_fail_with_a_hint():
+    """Just above the rigid bang-bang minimum time: refused as input (exit 2) when even the
+    rigid arm with continuous torques cannot make it, or a solver failure whose message names
+    the bound and suggests free time."""
+    model = fa.FlexibleArmModel("lab-rig", elements=1)
+    T = rigid_minimum_time(model, np.pi / 2)
+    with pytest.raises(PlanInputError) as info:
+        plan(model, goal=np.pi / 2, duration=1.05 * T, intervals=20, verify=False)
+    assert "within 10 %" in str(info.value) and "rigid-arm minimum time" in str(info.value)
+    p = plan(model, goal=np.pi / 2, duration=1.1 * T, intervals=20, verify=False)
+    assert not p.success
+    assert "free time" in p.message and "rigid-arm minimum time" in p.message

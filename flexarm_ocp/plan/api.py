@@ -228,7 +228,14 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     rigid = _rigid_solve(rs, req, None if req.free_time else req.duration, req.free_time, w,
                          T_guess=T0)
     if not rigid.success:
-        raise FlexarmError(f"the rigid-arm plan used as initial guess failed ({rigid.status})")
+        if not req.free_time and T_min is not None and req.duration < 1.1 * T_min:
+            raise PlanInputError(
+                f"duration {req.duration:.4g} s is infeasible: it is within 10 % of the "
+                f"rigid-arm minimum time {T_min:.4g} s (bang-bang torques), and even the rigid "
+                "arm cannot make it with the continuous torques planned here; ask for more "
+                "time, or use free time to find the flexible arm's minimum")
+        raise FlexarmError(f"the rigid-arm plan used as initial guess failed ({rigid.status}); "
+                           "try a longer duration or more intervals")
     T_guess = rigid.sol["T"]
     pm, to_user = planning_model(model, plan_modes, T_guess / req.intervals)
     eq_s, eq_g = pm.static_equilibrium(req.start), pm.static_equilibrium(req.goal)

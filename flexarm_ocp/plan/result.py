@@ -118,8 +118,10 @@ class PlanResult:
         if "Infeasible" in st or "Restoration" in st:
             hint = "the motion is probably infeasible for the limits"
             if T_min is not None and req.duration is not None:
-                hint += (f" (the rigid-arm minimum time is {T_min:.4g} s; try a longer "
-                         "duration)")
+                hint += (f" (the rigid-arm minimum time is {T_min:.4g} s, and the flexible "
+                         "arm needs more: bringing its modes to rest takes time too; try a "
+                         "longer duration, or free time (--free-time) to find the flexible "
+                         "arm's minimum)")
         elif "Maximum_Iterations" in st or "Maximum_CpuTime" in st:
             hint = ("the solver ran out of iterations; try more intervals, a longer duration, "
                     "--modes 2, or a warm start")
