@@ -26,7 +26,7 @@ import scipy.linalg
 
 from .errors import ModelInputError
 from .fem import shape_functions
-from .modes import Equilibrium
+from .modes import Equilibrium, check_mass_matrix
 
 #: output kinds accepted by :func:`linearize` (and as LQG measurements)
 OUTPUTS = ("angles", "tip", "tip_deflection", "root_strain", "root_curvature", "state")
@@ -352,6 +352,7 @@ def modal_basis(model, A, x):
     nq = model.nq
     M = _mass(model, np.asarray(x, dtype=float)[:nq])
     K = -M @ A[nq:, :nq]  # A = [[0, I], [−M⁻¹K, −M⁻¹D]] at rest
+    check_mass_matrix(model, M)
     lam, phi = scipy.linalg.eigh(0.5 * (K + K.T), M)
     scale = np.maximum(np.sqrt(np.abs(lam)), 1.0)
     return scipy.linalg.block_diag(phi / scale, phi)

@@ -167,6 +167,7 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
         idx = np.concatenate([np.arange(model.nq)[s] for s in model.elastic_slices])
     else:
         idx = np.arange(model.nq)
+    check_mass_matrix(model, M[np.ix_(idx, idx)])
     lam, vec = scipy.linalg.eigh(K[np.ix_(idx, idx)], M[np.ix_(idx, idx)])
     if not clamped:
         # the joint modes are the n_joints eigenvalues nearest zero
@@ -245,3 +246,33 @@ def spinning_frequencies(model, rate, angles=None):
             out.append(-l.real)  # divergent direction
     out = np.array(out)
     return out[np.argsort(np.abs(out))]
+
+
+def check_mass_matrix(model, M):
+    """Raise a clear error when the mass matrix M is not positive definite.
+
+    That happens only with the second-order foreshortening (``geometric_stiffening=True``)
+    for a link without hub inertia under a large static sag (see :mod:`flexarm_ocp.model`).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+    M : ndarray
+        Mass matrix (or a principal block of it).
+
+    Raises
+    ------
+    ModelInputError
+    """
+    from .errors import ModelInputError
+    try:
+        np.linalg.cholesky(0.5 * (M + M.T))
+    except np.linalg.LinAlgError:
+        hint = ("with geometric_stiffening=True the foreshortening is kept to second order, "
+                "which fails for a link without hub inertia under a large static sag; use "
+                "geometric_stiffening='exact' (CLI: --stiffening exact)"
+                if getattr(model, "geometric_stiffening", False)
+                and not getattr(model, "exact_foreshortening", False)
+                else "check the arm's masses and inertias")
+        raise ModelInputError("the mass matrix at this configuration is not positive "
+                              f"definite: {hint}") from None

@@ -196,3 +196,15 @@ def test_bad_stiffening_value():
     with pytest.raises(ModelInputError) as info:
         FlexibleArmModel("paper", geometric_stiffening="yes")
     assert "'exact'" in str(info.value)
+
+
+def test_indefinite_second_order_mass_gives_a_clear_error():
+    """The paper arm (no hub inertia) under gravity with second-order stiffening: the modal
+    analysis at the sagged equilibrium says what to do instead of failing inside LAPACK."""
+    from flexarm_ocp.errors import ModelInputError
+    m = FlexibleArmModel("paper", geometric_stiffening=True)
+    with pytest.raises(ModelInputError) as info:
+        m.natural_frequencies()
+    assert "geometric_stiffening='exact'" in str(info.value)
+    exact = FlexibleArmModel("paper", geometric_stiffening="exact")
+    assert exact.natural_frequencies()[0] > 0

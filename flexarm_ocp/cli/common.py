@@ -114,12 +114,21 @@ def check_output_path(path: str, what: str) -> None:
         raise UsageError(f"{what} {path!r}: folder {folder!r} is not writable")
 
 
+def _stiffening(text):
+    if text != "exact":
+        raise argparse.ArgumentTypeError(f"{text!r}: give no value, or 'exact'")
+    return "exact"
+
+
 def add_model_options(p):
     """Options every model-building subcommand shares: --elements, --stiffening, --modes."""
     p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
                    help="elements per link (overrides the arm file)")
-    p.add_argument("--stiffening", action="store_true",
-                   help="include geometric (centrifugal) stiffening")
+    p.add_argument("--stiffening", nargs="?", const=True, default=False,
+                   type=_stiffening, metavar="exact",
+                   help="include geometric (centrifugal) stiffening; '--stiffening exact' also "
+                        "keeps its exact higher-order kinetic terms (slower; M stays positive "
+                        "definite under large sag without hub inertia)")
     p.add_argument("--modes", type=positive_int("--modes"), metavar="K",
                    help="modal reduction: keep K clamped modes per link")
 
