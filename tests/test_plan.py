@@ -239,3 +239,18 @@ def test_durations_near_the_rigid_bound_fail_with_a_hint():
     p = plan(model, goal=np.pi / 2, duration=1.1 * T, intervals=20, verify=False)
     assert not p.success
     assert "free time" in p.message and "rigid-arm minimum time" in p.message
+
+
+def test_minimum_time_with_payload_and_stiffening_converges_quickly():
+    """The stiffened lab rig with a 0.1 kg payload: a cold minimum-time solve took ~400
+    IPOPT iterations; through the fixed-duration first step it takes tens, to the same
+    duration, above the rigid bound."""
+    arm = fa.load_arm("lab-rig")
+    model = fa.FlexibleArmModel(arm.replace(payload=fa.Payload(mass=0.1)), elements=2,
+                                geometric_stiffening=True)
+    p = plan(model, goal=np.pi / 2, free_time=True, intervals=50, verify=False,
+             baseline=False)
+    assert p.success, p.message
+    assert p.iterations < 80
+    assert p.duration >= p.rigid_min_time
+    assert p.duration == pytest.approx(0.61139, rel=1e-3)   # the cold solve's optimum

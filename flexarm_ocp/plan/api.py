@@ -150,7 +150,9 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         Duration (s).  Required unless ``free_time``; with ``free_time`` it is the first guess.
     free_time : bool, optional
         Optimise the duration: minimum time (default weights) or a time/effort trade-off
-        set by ``weights``.
+        set by ``weights``.  Without ``warm_start`` a fixed-duration plan at 1.5× the
+        rigid-arm minimum time is solved first and warm-starts it (its iterations and times
+        are included in the result's).
     torque_limit, torque_rate_limit : float or array_like, optional
         |τ| ≤ limit (N m; default: the arm file's ``torque_limit``) and |τ̇| ≤ rate limit (N m/s).
     angle_limits : array_like (n_joints, 2), optional
@@ -223,6 +225,23 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
                 f"duration {req.duration:.4g} s is infeasible: the rigid-arm minimum time for "
                 f"torque limits {req.torque_limit.tolist()} N m is {T_min:.4g} s; ask for at "
                 "least that, raise the torque limits, or use free time")
+    pre = None
+    if req.free_time and warm_start is None and T_min is not None:
+        # Minimum time from a cold start can take hundreds of IPOPT iterations (stiffened
+        # lab-rig with a payload: ~400).  A fixed-duration plan at 1.5 T_min converges in ~10,
+        # and the free-time problem warm-started from it in ~25.
+        try:
+            pre = plan(model, req.goal, req.start, duration=1.5 * T_min,
+                       torque_limit=torque_limit, torque_rate_limit=torque_rate_limit,
+                       angle_limits=angle_limits, intervals=intervals, degree=degree,
+                       scheme=scheme, verify=False, baseline=False, progress=progress,
+                       max_iter=max_iter, plan_modes=plan_modes)
+        except FlexarmError:
+            pre = None
+        if pre is not None and pre.success:
+            warm_start = pre
+        else:
+            pre = None
     T0 = req.duration if req.duration is not None else 1.5 * T_min
 
     rigid = _rigid_solve(rs, req, None if req.free_time else req.duration, req.free_time, w,
@@ -275,6 +294,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
             warm = o
     out = solve(tr, start_state, end_fixed, lo, hi, ulo, uhi, Tb, guess, warm=warm,
                 progress=progress, max_iter=max_iter, build_time=build)
+    if pre is not None:  # the fixed-duration first step is part of the cost of this plan
+        out.iterations += pre.iterations
+        out.build_time += pre.build_time
+        out.solve_time += pre.solve_time
     return PlanResult.build(model, pm, to_user, req, out, rigid, T_min, constrained, eq_g,
                             verify=verify, baseline=baseline, weights=w,
                             replay_hold=replay_hold, total_start=t_start)
