@@ -381,7 +381,11 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         e = _elastic_index(model)
         Xe = run.march("joint", _chunk(grid.size - 1), grid, np.r_[x0[e], x0[nq + e]], zeros,
                        zeros, embed=lambda X: _embed(model, X, e))
-        P = np.array([jm(ti) for ti in grid[:Xe.shape[0]]]).reshape(-1, 3 * nu)
+        n_out = Xe.shape[0]
+        if isinstance(run.callback, _PyFunction):
+            P = np.array([jm(ti) for ti in grid[:n_out]]).reshape(-1, 3 * nu)
+        else:  # spline samples: one mapped evaluation
+            P = np.array(run.callback.fn.map(n_out)(grid[None, :n_out])).T
         x = _embed(model, Xe, e, P)
         tau = _drive_torque(model, x, Xe, P, e)
     elif controller is not None and control_period is not None:
