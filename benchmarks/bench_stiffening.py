@@ -18,11 +18,12 @@ def xdot_us(model):
     return best_time(lambda: model.xdot(x, tau), repeat=7, number=2000) * 1e6
 
 
-def spin_up(model, t_final=20.0, samples=None):
-    """Wall time of the 20 s spin-up: the profile as a Python callable, or (``samples``) as
-    that many samples of its angle, which simulate turns into an in-graph C² spline."""
+def spin_up(model, t_final=20.0, samples=None, graph=False):
+    """Wall time of the 20 s spin-up: the profile as a Python callable, as a CasADi function
+    (``graph``, evaluated inside the integrator), or (``samples``) as that many samples of
+    its angle, which simulate turns into an in-graph C² spline."""
     w1 = model.natural_frequencies(clamped=True)[0]
-    motion = fa.profiles.spin_up(1.5 * w1, 2.0)
+    motion = fa.profiles.spin_up(1.5 * w1, 2.0, casadi=graph)
     if samples:
         ts = np.linspace(0.0, t_final, samples)
         motion = (ts, np.array([motion(t)[0] for t in ts]))
@@ -37,11 +38,14 @@ def main():
     stiff = fa.FlexibleArmModel(arm, geometric_stiffening=True)
     red = fa.FlexibleArmModel("two-link", elements=8, modes=2)
     wall_cb, ok_cb = spin_up(stiff)
-    wall, ok = spin_up(stiff, samples=1001)
+    wall_s, ok_s = spin_up(stiff, samples=1001)
+    wall, ok = spin_up(stiff, graph=True)
     rows = [{"case": "one link, 8 el, stiffening: xdot", "value": xdot_us(stiff), "unit": "us"},
             {"case": "two-link, 2 modes/link: xdot", "value": xdot_us(red), "unit": "us"},
-            {"case": "20 s spin-up, one link 8 el, stiffening (1001 angle samples)",
+            {"case": "20 s spin-up, one link 8 el, stiffening (profile as a CasADi function)",
              "value": wall, "unit": "s", "success": ok},
+            {"case": "same, profile as 1001 angle samples (spline)", "value": wall_s,
+             "unit": "s", "success": ok_s},
             {"case": "same, profile as a Python callable", "value": wall_cb, "unit": "s",
              "success": ok_cb}]
     targets = [

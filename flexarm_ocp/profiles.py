@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 
-def spin_up(rate, ramp_time):
+def spin_up(rate, ramp_time, casadi=False):
     """Smooth spin-up of joint 1 to a constant rate.
 
     The rate follows the smoothstep Ω(t) = Ω (3s² − 2s³), s = t/ramp_time, up to ``ramp_time``
@@ -14,13 +14,24 @@ def spin_up(rate, ramp_time):
         Final rate Ω (rad/s).
     ramp_time : float
         Duration of the ramp (s), > 0.
+    casadi : bool, optional
+        Return the motion as a ``casadi.Function`` t → [θ, θ̇, θ̈] instead, which
+        :func:`flexarm_ocp.simulate` evaluates inside the integrator (no Python callback).
 
     Returns
     -------
-    callable
+    callable or casadi.Function
         ``f(t) -> (angles, rates, accelerations)``, one value each (a single joint).
     """
     om, tr = float(rate), float(ramp_time)
+    if casadi:
+        import casadi as ca
+        t = ca.SX.sym("t")
+        s = t / tr
+        ramp = ca.vertcat(om * tr * (s**3 - s**4 / 2), om * (3 * s**2 - 2 * s**3),
+                          om * (6 * s - 6 * s**2) / tr)
+        steady = ca.vertcat(om * tr / 2 + om * (t - tr), om, 0.0)
+        return ca.Function("spin_up", [t], [ca.if_else(t < tr, ramp, steady)])
 
     def motion(t):
         if t < tr:

@@ -111,6 +111,31 @@ class _SplineMotion:
         return self.fn(t)
 
 
+class _GraphMotion:
+    """A prescribed joint motion given as a CasADi Function t → [θ; θ̇; θ̈] (in-graph)."""
+
+    label, error, bad_t = "joint_motion function", None, None
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+def _motion_function(fn, nu):
+    """(numeric joint_motion(t), in-graph callback) from a casadi.Function of t."""
+    if fn.n_in() != 1 or fn.numel_in(0) != 1 or sum(fn.numel_out(i)
+                                                    for i in range(fn.n_out())) != 3 * nu:
+        raise _err(f"joint_motion = {fn.name()!r}: a casadi.Function must map t (one input) "
+                   f"to {3 * nu} values (angles, rates, accelerations of {nu} joint(s))")
+    t = ca.MX.sym("t")
+    out = fn.call([t])
+    g = ca.Function("joint_motion", [t], [ca.vertcat(*[ca.vec(o) for o in out])])
+    cb = _GraphMotion(g)
+    return (lambda s: np.array(g(s)).ravel()), cb
+
+
 def _motion_samples(samples, nu):
     """(numeric joint_motion(t) -> flat vector, CasADi callback) from (times, angles)."""
     if len(samples) != 2:

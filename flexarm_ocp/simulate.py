@@ -22,7 +22,8 @@ import numpy as np
 
 from .results import SimulationResult
 from .sim_inputs import (_checked, _err, _initial_state, _interval_torque, _merge,
-                         _motion_samples, _positive, _torque_samples, _vector_fn)
+                         _motion_function, _motion_samples, _positive, _torque_samples,
+                         _vector_fn)
 
 #: method name -> (CasADi plugin, extra options)
 METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
@@ -290,7 +291,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         ``joint_motion(t) -> (angles, rates, accelerations)`` prescribes every joint; or
         samples ``(times, angles)`` (at least 4, from t <= 0), interpolated by a C² cubic
         spline evaluated inside the integrator (much faster than a Python callable), the last
-        pose held after the last sample.  The
+        pose held after the last sample; or a ``casadi.Function`` t → [angles; rates;
+        accelerations], also evaluated inside the integrator (e.g.
+        ``profiles.spin_up(..., casadi=True)``).  The
         elastic coordinates obey M_ee a_e = −f_e − M_ej θ̈ and ``res.tau`` is the drive torque,
         the joint rows of M a + f.  The output holds the prescribed joint states; the initial
         elastic state comes from ``x0`` (None: static equilibrium at the initial angles).
@@ -369,7 +372,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
                   _blowup_check(model, dmax))
     zeros = np.zeros((grid.size - 1, nu))
     if joint_motion is not None:
-        if callable(joint_motion):
+        if isinstance(joint_motion, ca.Function):
+            jm, run.callback = _motion_function(joint_motion, nu)
+        elif callable(joint_motion):
             def flat(t):
                 return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
                                        for v in joint_motion(t)])

@@ -7,6 +7,7 @@ import pytest
 from flexarm_ocp.arm import Arm, Link, load_arm
 from flexarm_ocp.errors import ModelInputError
 from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp import profiles
 from flexarm_ocp.simulate import simulate
 
 
@@ -216,6 +217,24 @@ def test_joint_motion_samples_match_the_callable(rig):
     assert np.max(np.abs(res.tau[1:] - ref.tau[1:])) < 2e-3 * np.max(np.abs(ref.tau))
     after = res.t > T + 1e-9
     assert np.all(res.x[after, 0] == pytest.approx(0.8)) and np.all(res.x[after, rig.nq] == 0)
+
+
+def test_joint_motion_as_casadi_function_matches_the_callable(rig):
+    """A casadi.Function t -> [θ; θ̇; θ̈] is evaluated inside the integrator: the same
+    response as the Python callable (the spin-up profile in both forms)."""
+    f = profiles.spin_up(8.0, 0.3, casadi=True)
+    py = profiles.spin_up(8.0, 0.3)
+    for t in (0.1, 0.29, 0.3, 0.5):
+        np.testing.assert_allclose(np.array(f(t)).ravel(), np.concatenate(py(t)), rtol=1e-14)
+    kw = dict(output_dt=1e-3, rtol=1e-10, atol=1e-12)
+    a = simulate(rig, 0.5, joint_motion=f, **kw)
+    b = simulate(rig, 0.5, joint_motion=py, **kw)
+    assert a.success and b.success
+    np.testing.assert_allclose(a.x, b.x, rtol=1e-6, atol=1e-7)  # to the integration tolerance
+    np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=1e-7 * np.max(np.abs(b.tau)))
+    with pytest.raises(ModelInputError) as info:
+        simulate(rig, 0.1, joint_motion=ca.Function("bad", [ca.SX.sym("t")], [ca.SX(1.0)]))
+    assert "3 values" in str(info.value)
 
 
 @pytest.mark.parametrize("samples,part", [
