@@ -150,7 +150,7 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         Duration (s).  Required unless ``free_time``; with ``free_time`` it is the first guess.
     free_time : bool, optional
         Optimise the duration: minimum time (default weights) or a time/effort trade-off
-        set by ``weights``.  Without ``warm_start`` a fixed-duration plan at 1.5× the
+        set by ``weights``.  Without ``warm_start`` a fixed-duration plan at 2× the
         rigid-arm minimum time is solved first and warm-starts it (its iterations and times
         are included in the result's).
     torque_limit, torque_rate_limit : float or array_like, optional
@@ -228,10 +228,11 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     pre = None
     if req.free_time and warm_start is None and T_min is not None:
         # Minimum time from a cold start can take hundreds of IPOPT iterations (stiffened
-        # lab-rig with a payload: ~400).  A fixed-duration plan at 1.5 T_min converges in ~10,
-        # and the free-time problem warm-started from it in ~25.
+        # lab-rig with a payload: ~400).  A fixed-duration plan at 2 T_min converges in ~10,
+        # and the free-time problem warm-started from it in 35-60 (1.5 T_min: the fixed plan
+        # itself took 251 iterations on the seed arm).
         try:
-            pre = plan(model, req.goal, req.start, duration=1.5 * T_min,
+            pre = plan(model, req.goal, req.start, duration=2.0 * T_min,
                        torque_limit=torque_limit, torque_rate_limit=torque_rate_limit,
                        angle_limits=angle_limits, intervals=intervals, degree=degree,
                        scheme=scheme, verify=False, baseline=False, progress=progress,
