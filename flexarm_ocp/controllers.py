@@ -57,6 +57,29 @@ class StateFeedbackController:
         return f"{type(self).__name__}({self.name!r}, n_joints={self.gain.shape[0]})"
 
 
+def incremental_torque(gain, torque_gain, prev, dx, tau_ref):
+    """τ_ref + δτ_prev − K_τ δτ_prev − K δx: the torque-rate-weighted law (unsaturated).
+
+    Parameters
+    ----------
+    gain : ndarray (n_joints, nx)
+        K.
+    torque_gain : ndarray (n_joints, n_joints)
+        K_τ.
+    prev : ndarray (n_joints,)
+        δτ held over the previous period (torque minus its reference).
+    dx : ndarray (nx,)
+        State minus its reference.
+    tau_ref : ndarray (n_joints,)
+        Reference torque.
+
+    Returns
+    -------
+    ndarray (n_joints,)
+    """
+    return tau_ref + prev - torque_gain @ prev - gain @ dx
+
+
 class IncrementalFeedbackController(StateFeedbackController):
     """Digital state feedback designed with a torque-rate weight (see :func:`~flexarm_ocp.lqr`).
 
@@ -85,9 +108,8 @@ class IncrementalFeedbackController(StateFeedbackController):
 
     def torque(self, x):
         """Unsaturated torque of the next sample at state x (the memory is not updated)."""
-        prev = self._prev
-        return (self.tau_eq + prev - self.torque_gain @ prev
-                - self.gain @ (np.asarray(x, dtype=float).ravel() - self.x_eq))
+        return incremental_torque(self.gain, self.torque_gain, self._prev,
+                                  np.asarray(x, dtype=float).ravel() - self.x_eq, self.tau_eq)
 
     def __call__(self, t, x):
         """Saturated torque of the sample at time t (unused) and state x; it is remembered."""

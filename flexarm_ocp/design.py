@@ -31,18 +31,26 @@ __all__ = ["lqr", "lqg", "pd_controller", "bryson_weights", "default_tolerances"
            "step_metrics"]
 
 
-def _lqr_solve(A, B, Q, R, T, period):
-    """LQR gain, Riccati solution and closed-loop poles, solved in modal coordinates x = T z."""
+def _modal(A, B, Q, T, period=None):
+    """A, B (ZOH-discretized when ``period`` is given) and symmetric Q in modal coordinates
+    x = T z, with T⁻¹.  The ZOH discretization commutes with the transform:
+    c2d(T⁻¹AT) = T⁻¹ c2d(A) T."""
     Ti = np.linalg.inv(T)
     Az, Bz = Ti @ A @ T, Ti @ B
+    if period is not None:
+        d = ct.c2d(ct.ss(Az, Bz, np.eye(A.shape[0]), 0), period)
+        Az, Bz = np.asarray(d.A), np.asarray(d.B)
     Qz = T.T @ Q @ T
-    Qz = 0.5 * (Qz + Qz.T)
+    return Az, Bz, 0.5 * (Qz + Qz.T), Ti
+
+
+def _lqr_solve(A, B, Q, R, T, period):
+    """LQR gain, Riccati solution and closed-loop poles, solved in modal coordinates x = T z."""
+    Az, Bz, Qz, Ti = _modal(A, B, Q, T, period)
     if period is None:
         Kz, Sz, E = ct.lqr(Az, Bz, Qz, R)
     else:
-        # the ZOH discretization is invariant under the transform: c2d(T⁻¹AT) = T⁻¹ c2d(A) T
-        sysd = ct.c2d(ct.ss(Az, Bz, np.eye(A.shape[0]), 0), period)
-        Kz, Sz, Ez = ct.dlqr(sysd.A, sysd.B, Qz * period, R * period)  # Σ(·)T ≈ ∫(·)dt
+        Kz, Sz, Ez = ct.dlqr(Az, Bz, Qz * period, R * period)  # Σ(·)T ≈ ∫(·)dt
         E = np.log(np.asarray(Ez, dtype=complex)) / period
     K = np.asarray(Kz) @ Ti
     S = Ti.T @ np.asarray(Sz) @ Ti
@@ -56,15 +64,11 @@ def _rate_lqr_solve(A, B, Q, R, Rr, T, period):
     ζ_{k+1} = [[A_d, B_d], [0, I]] ζ_k + [B_d; I] Δ_k, cost Σ (zᵀQz + δτᵀRδτ) T + Δᵀ(R_τ̇/T)Δ
     (the sum of (Δ/T)² T approximates ∫ τ̇² dt).  Returns K (on δx), K_τ, the Riccati solution
     on [δx; δτ] and the closed-loop poles ln(z)/T."""
-    Ti = np.linalg.inv(T)
+    Ad, Bd, Qz, Ti = _modal(A, B, Q, T, period)
     nx, nu = A.shape[0], B.shape[1]
-    d = ct.c2d(ct.ss(Ti @ A @ T, Ti @ B, np.eye(nx), 0), period)
-    Ad, Bd = np.asarray(d.A), np.asarray(d.B)
     Phi = np.block([[Ad, Bd], [np.zeros((nu, nx)), np.eye(nu)]])
     Gam = np.vstack([Bd, np.eye(nu)])
-    Qz = T.T @ Q @ T
-    Qa = np.block([[0.5 * (Qz + Qz.T) * period, np.zeros((nx, nu))],
-                   [np.zeros((nu, nx)), R * period]])
+    Qa = np.block([[Qz * period, np.zeros((nx, nu))], [np.zeros((nu, nx)), R * period]])
     Ka, Sa, Ez = ct.dlqr(Phi, Gam, Qa, Rr / period)
     Ka = np.asarray(Ka)
     W = np.block([[Ti, np.zeros((nx, nu))], [np.zeros((nu, nx)), np.eye(nu)]])

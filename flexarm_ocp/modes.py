@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from .errors import FlexarmError
+from .errors import FlexarmError, ModelInputError
 
 
 @dataclass(frozen=True)
@@ -264,7 +264,6 @@ def check_mass_matrix(model, M):
     ------
     ModelInputError
     """
-    from .errors import ModelInputError
     try:
         np.linalg.cholesky(0.5 * (M + M.T))
     except np.linalg.LinAlgError:

@@ -80,19 +80,38 @@ def _torque_samples(torque, nu, hold):
     if vals.shape[1] != nu or times.size == 0:
         raise _err(f"torque samples have {vals.shape[1]} values per time; the model has {nu} "
                    "joints")
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(vals))):
-        raise _err("torque samples contain NaN or infinite values")
-    if np.any(np.diff(times) <= 0):
-        raise _err("torque sample times must be strictly increasing")
+    _check_samples(times, vals, "torque")
     return times, vals
 
 
-class _SplineMotion:
-    """Prescribed joint motion from samples, as a CasADi function of t inside the integrator
-    (no Python callback): a C² cubic spline through the angles (CasADi's B-spline interpolant),
-    its rates and accelerations by AD; the last pose is held after the last sample."""
+def _check_samples(times, values, what):
+    """Samples must be finite with strictly increasing times."""
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(values))):
+        raise _err(f"{what} samples contain NaN or infinite values")
+    if np.any(np.diff(times) <= 0):
+        raise _err(f"{what} sample times must be strictly increasing")
 
-    label, error, bad_t = "joint_motion samples", None, None
+
+class _GraphMotion:
+    """A prescribed joint motion as a CasADi Function t → [θ; θ̇; θ̈], evaluated inside the
+    integrator (no Python callback); ``label``, ``error`` and ``bad_t`` as the runner expects
+    of a callback."""
+
+    label, error, bad_t = "joint_motion function", None, None
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, t):
+        return self.fn(t)
+
+
+class _SplineMotion(_GraphMotion):
+    """Prescribed joint motion from samples: a C² cubic spline through the angles (CasADi's
+    B-spline interpolant), its rates and accelerations by AD; the last pose is held after the
+    last sample."""
+
+    label = "joint_motion samples"
 
     def __init__(self, times, angles):
         t = ca.MX.sym("t")
@@ -105,22 +124,7 @@ class _SplineMotion:
             d1 = ca.jacobian(th, t)  # zero outside [times[0], times[-1]] (clamped argument)
             cols.append((th, moving * d1, moving * ca.jacobian(d1, t)))
         out = ca.vertcat(*[c[0] for c in cols], *[c[1] for c in cols], *[c[2] for c in cols])
-        self.fn = ca.Function("joint_motion", [t], [out])
-
-    def __call__(self, t):
-        return self.fn(t)
-
-
-class _GraphMotion:
-    """A prescribed joint motion given as a CasADi Function t → [θ; θ̇; θ̈] (in-graph)."""
-
-    label, error, bad_t = "joint_motion function", None, None
-
-    def __init__(self, fn):
-        self.fn = fn
-
-    def __call__(self, t):
-        return self.fn(t)
+        super().__init__(ca.Function("joint_motion", [t], [out]))
 
 
 def _motion_function(fn, nu):
@@ -131,9 +135,13 @@ def _motion_function(fn, nu):
                    f"to {3 * nu} values (angles, rates, accelerations of {nu} joint(s))")
     t = ca.MX.sym("t")
     out = fn.call([t])
-    g = ca.Function("joint_motion", [t], [ca.vertcat(*[ca.vec(o) for o in out])])
-    cb = _GraphMotion(g)
-    return (lambda s: np.array(g(s)).ravel()), cb
+    cb = _GraphMotion(ca.Function("joint_motion", [t], [ca.vertcat(*[ca.vec(o) for o in out])]))
+    return _numeric(cb), cb
+
+
+def _numeric(cb):
+    """joint_motion(t) -> flat ndarray from an in-graph motion."""
+    return lambda t: np.array(cb.fn(t)).ravel()
 
 
 def _motion_samples(samples, nu):
@@ -149,14 +157,11 @@ def _motion_samples(samples, nu):
     if angles.shape[1] != nu or times.size < 4:
         raise _err(f"joint_motion samples: need at least 4 times and {nu} angle(s) per time "
                    f"(got {times.size} times, {angles.shape[1]} per time)")
-    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(angles))):
-        raise _err("joint_motion samples contain NaN or infinite values")
-    if np.any(np.diff(times) <= 0):
-        raise _err("joint_motion sample times must be strictly increasing")
+    _check_samples(times, angles, "joint_motion")
     if times[0] > 0:
         raise _err(f"joint_motion samples must start at t <= 0 (first time {times[0]:g})")
     cb = _SplineMotion(times, angles)
-    return (lambda t: np.array(cb.fn(t)).ravel()), cb
+    return _numeric(cb), cb
 
 
 def _interval_torque(t, times, vals, hold):

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .controllers import incremental_torque
 from .errors import ModelInputError
 
 __all__ = ["state_map", "PlanTracker", "plan_tracker"]
@@ -163,10 +164,10 @@ class PlanTracker:
     def torque(self, t, x):
         """Unsaturated torque at time t and state x (the memory is not updated)."""
         x_r, tau_p = self.reference(t)
-        u = tau_p - self.gain @ (np.asarray(x, dtype=float).ravel() - x_r)
+        dx = np.asarray(x, dtype=float).ravel() - x_r
         if self.torque_gain is not None:
-            u = u + self._prev - self.torque_gain @ self._prev
-        return u
+            return incremental_torque(self.gain, self.torque_gain, self._prev, dx, tau_p)
+        return tau_p - self.gain @ dx
 
     def __call__(self, t, x):
         """Saturated torque at time t and state x (one call per sample)."""

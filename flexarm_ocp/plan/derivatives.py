@@ -28,6 +28,27 @@ def interval_indices(layout, k):
     return np.concatenate([np.arange(s.start, s.stop) for s in parts])
 
 
+def _interval_symbols(interval):
+    """Symbolic inputs of the interval function stacked as z, and its outputs on them."""
+    ins = interval.sx_in()
+    return ca.vertcat(*[ca.vec(v) for v in ins]), interval.call(ins)
+
+
+def _nlp_inputs(layout, N, n):
+    """MX inputs (x, p) of an nlpsol derivative function and the (len z, N) matrix of every
+    interval's variables taken from x."""
+    x = ca.MX.sym("x", n)
+    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    return x, ca.MX.sym("p", 0, 1), Z
+
+
+def _to_casadi(m):
+    """A scipy CSC matrix as a CasADi DM with the same sparsity."""
+    m = sp.csc_matrix(m)
+    return ca.DM(ca.Sparsity(m.shape[0], m.shape[1], m.indptr.tolist(), m.indices.tolist()),
+                 m.data)
+
+
 def lagrangian_hessian(interval, layout, N, n, ng):
     """The ``hess_lag`` function of ``casadi.nlpsol``: (x, p, lam_f, lam_g) → triu ∇²L.
 
@@ -46,9 +67,7 @@ def lagrangian_hessian(interval, layout, N, n, ng):
     -------
     casadi.Function
     """
-    ins = interval.sx_in()
-    z = ca.vertcat(*[ca.vec(v) for v in ins])
-    g_col, g_dyn, _, cost = interval.call(ins)
+    z, (g_col, g_dyn, _, cost) = _interval_symbols(interval)
     lam_f = ca.SX.sym("lam_f")
     lam_col = ca.SX.sym("lam_col", g_col.numel())
     lam_dyn = ca.SX.sym("lam_dyn", g_dyn.numel())
@@ -76,17 +95,12 @@ def lagrangian_hessian(interval, layout, N, n, ng):
     gcols = np.repeat(np.arange(n), np.diff(glob.indptr))
     gkey = gcols.astype(np.int64) * n + glob.indices.astype(np.int64)
     pos = np.searchsorted(gkey, key)
-    scatter = sp.csc_matrix((np.ones(pos.size), (pos, np.arange(pos.size))),
-                            shape=(gkey.size, pos.size))
-    S = ca.DM(ca.Sparsity(scatter.shape[0], scatter.shape[1], scatter.indptr.tolist(),
-                          scatter.indices.tolist()), scatter.data)
-
-    x = ca.MX.sym("x", n)
-    p = ca.MX.sym("p", 0, 1)
+    S = _to_casadi(sp.csc_matrix((np.ones(pos.size), (pos, np.arange(pos.size))),
+                                 shape=(gkey.size, pos.size)))
+    x, p, Z = _nlp_inputs(layout, N, n)
     lf = ca.MX.sym("lam_f")
     lg = ca.MX.sym("lam_g", ng)
     nc, nd = g_col.numel(), g_dyn.numel()
-    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
     LC = ca.reshape(lg[:nc * N], nc, N)
     LD = ca.reshape(lg[nc * N:(nc + nd) * N], nd, N)
     vals = local.map(N)(Z, ca.repmat(lf, 1, N), LC, LD)        # (nnz, N)
@@ -118,9 +132,7 @@ def constraint_jacobian(interval, layout, N, n, g_function):
     -------
     casadi.Function
     """
-    ins = interval.sx_in()
-    z = ca.vertcat(*[ca.vec(v) for v in ins])
-    g_col, g_dyn, x_end, _ = interval.call(ins)
+    z, (g_col, g_dyn, x_end, _) = _interval_symbols(interval)
     rows_local = ca.vertcat(ca.vec(g_col), ca.vec(g_dyn), ca.vec(x_end))
     J = ca.jacobian(rows_local, z)
     r, c = (np.asarray(v) for v in J.sparsity().get_triplet())
@@ -144,9 +156,7 @@ def constraint_jacobian(interval, layout, N, n, g_function):
     m.sort_indices()
     order = m.data.astype(np.int64) - 1          # which triplet each CSC nonzero is
     sparsity = ca.Sparsity(ng, n, m.indptr.tolist(), m.indices.tolist())
-    x = ca.MX.sym("x", n)
-    p = ca.MX.sym("p", 0, 1)
-    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    x, p, Z = _nlp_inputs(layout, N, n)
     vals = ca.vertcat(ca.vec(local.map(N)(Z)), -ca.DM.ones(eye_r.size))
     jac = ca.MX(sparsity, vals[order.tolist()])
     return ca.Function("nlp_jac_g", [x, p], [g_function(x), jac], ["x", "p"],
@@ -170,17 +180,12 @@ def objective_gradient(interval, layout, N, n, f_function):
     -------
     casadi.Function
     """
-    ins = interval.sx_in()
-    z = ca.vertcat(*[ca.vec(v) for v in ins])
-    cost = interval.call(ins)[3]
-    local = ca.Function("interval_gradient", [z], [ca.gradient(cost, z)])
+    z, outputs = _interval_symbols(interval)
+    local = ca.Function("interval_gradient", [z], [ca.gradient(outputs[3], z)])
     idx = np.concatenate([interval_indices(layout, k) for k in range(N)])
-    scatter = sp.csc_matrix((np.ones(idx.size), (idx, np.arange(idx.size))), shape=(n, idx.size))
-    S = ca.DM(ca.Sparsity(n, idx.size, scatter.indptr.tolist(), scatter.indices.tolist()),
-              scatter.data)
-    x = ca.MX.sym("x", n)
-    p = ca.MX.sym("p", 0, 1)
-    Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
+    S = _to_casadi(sp.csc_matrix((np.ones(idx.size), (idx, np.arange(idx.size))),
+                                 shape=(n, idx.size)))
+    x, p, Z = _nlp_inputs(layout, N, n)
     f, dfdT = f_function(x)
     grad = ca.mtimes(S, ca.vec(local.map(N)(Z)))
     e_T = np.zeros(n)
