@@ -151,6 +151,22 @@ def element_foreshortening_quadrature(l, points=6):
     return x, w, phi, G
 
 
+def _drop_roundoff(A, rel=1e-9):
+    """Zero the entries of a congruence-transformed matrix that are round-off.
+
+    In a basis of modes orthogonal in M and K, ΦᵀMΦ and ΦᵀKΦ are diagonal in exact arithmetic;
+    computed, their off-diagonal entries are ~1e-11·sqrt(A_ii A_jj) or smaller, while genuine
+    couplings (the foreshortening matrices, a tip-loaded link's own mass) are above 0.1 of that
+    scale.  Dropping the round-off keeps the symbolic expressions sparse, so the planner's KKT
+    systems stay sparse (measured on the seed arm, 8 elements: 289 → 49 structural entries in
+    ∂r/∂a).
+    """
+    A = np.array(A, dtype=float)
+    d = np.sqrt(np.abs(np.diag(A)))
+    A[np.abs(A) <= rel * np.outer(d, d)] = 0.0
+    return A
+
+
 @dataclass(frozen=True)
 class LinkMatrices:
     """Precomputed integrals of one clamped link, in its coordinates w.
@@ -235,7 +251,7 @@ class LinkMatrices:
         phi = np.asarray(phi, dtype=float)
 
         def q(A):
-            return phi.T @ A @ phi
+            return _drop_roundoff(phi.T @ A @ phi)
         return replace(self, a=phi.T @ self.a, b=phi.T @ self.b, M=q(self.M), K=q(self.K),
                        G=q(self.G), A0=q(self.A0), A1=q(self.A1), basis=self.basis @ phi,
                        tip_w=phi.T @ self.tip_w, tip_slope=phi.T @ self.tip_slope)

@@ -49,6 +49,12 @@ from . import modes as _modes
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
+def _sparse(A):
+    """A constant matrix as a CasADi DM that stores only its nonzero entries, so that products
+    with it carry no structural zeros into the SX graph (and the Jacobians stay sparse)."""
+    return ca.sparsify(ca.DM(np.asarray(A, dtype=float)))
+
+
 def _rot(alpha):
     """Planar rotation matrix R(α) as a CasADi SX 2x2."""
     c, s = ca.cos(alpha), ca.sin(alpha)
@@ -175,7 +181,7 @@ class FlexibleArmModel:
             w = q[self.elastic_slices[i]]
             along = lm.length
             if self.geometric_stiffening:
-                along = along - 0.5 * ca.bilin(lm.G, w, w)  # foreshortened tip, s(L)
+                along = along - 0.5 * ca.bilin(_sparse(lm.G), w, w)  # foreshortened tip, s(L)
             r = r + ca.mtimes(_rot(alpha), ca.vertcat(along, ca.dot(lm.tip_w, w)))
             prev_slope = ca.dot(lm.tip_slope, w)
         self.tip_position = r
@@ -198,13 +204,13 @@ class FlexibleArmModel:
             R = _rot(alpha)
             P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))   # ∫ρ p dX
             dP = ca.vertcat(0, ca.dot(lm.a, dw))                # ∫ρ ṗ dX
-            rotary = lm.second_moment + ca.bilin(lm.M, w, w)    # ∫ρ |p|² dX
+            rotary = lm.second_moment + ca.bilin(_sparse(lm.M), w, w)    # ∫ρ |p|² dX
             moment = ca.dot(lm.b, dw)                           # ∫ρ (p × ṗ) = ∫ρ X ẇ
-            relative = ca.bilin(lm.M, dw, dw)                   # ∫ρ |ṗ|²
+            relative = ca.bilin(_sparse(lm.M), dw, dw)                   # ∫ρ |ṗ|²
             if self.geometric_stiffening:
-                P[0] -= 0.5 * ca.bilin(lm.A0, w, w)             # −∫ρ s
-                dP[0] -= ca.bilin(lm.A0, w, dw)                 # −∫ρ ṡ
-                rotary -= ca.bilin(lm.A1, w, w)                 # −2∫ρ X s
+                P[0] -= 0.5 * ca.bilin(_sparse(lm.A0), w, w)             # −∫ρ s
+                dP[0] -= ca.bilin(_sparse(lm.A0), w, dw)                 # −∫ρ ṡ
+                rotary -= ca.bilin(_sparse(lm.A1), w, w)                 # −2∫ρ X s
             if self.exact_foreshortening:
                 s2, sd2, cross = _foreshortening_terms(lm, w, dw)
                 rotary += s2                                    # +∫ρ s²
@@ -214,14 +220,22 @@ class FlexibleArmModel:
             T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(drO, ca.mtimes(R, v_rel))
                         + dalpha**2 * rotary + 2 * dalpha * moment + relative)
             Vg += g * (lm.mass * rO[1] + ca.sin(alpha) * P[0] + ca.cos(alpha) * P[1])
-            Ve += 0.5 * ca.bilin(lm.K, w, w)
+            Ve += 0.5 * ca.bilin(_sparse(lm.K), w, w)
             # hub (motor) at joint i: point mass at the base, rotor turning with the link frame
-            T += 0.5 * (link.hub_mass * ca.sumsqr(drO) + link.hub_inertia * dalpha**2)
-            Vg += g * link.hub_mass * rO[1]
+            if link.hub_mass:
+                T += 0.5 * link.hub_mass * ca.sumsqr(drO)
+                Vg += g * link.hub_mass * rO[1]
+            if link.hub_inertia:
+                T += 0.5 * link.hub_inertia * dalpha**2
         pay = self.arm.payload
         dtip_angle = ca.jtimes(self.tip_angle, q, dq)
-        T += 0.5 * (pay.mass * ca.sumsqr(self.tip_velocity) + pay.inertia * dtip_angle**2)
-        Vg += g * pay.mass * self.tip_position[1]
+        # zero coefficients are skipped: SX keeps 0·f(q) in the graph, and the payload terms
+        # would make the mass matrix structurally dense in modal coordinates
+        if pay.mass:
+            T += 0.5 * pay.mass * ca.sumsqr(self.tip_velocity)
+            Vg += g * pay.mass * self.tip_position[1]
+        if pay.inertia:
+            T += 0.5 * pay.inertia * dtip_angle**2
         self.kinetic_energy = T
         self.gravity_energy = Vg
         self.elastic_energy = Ve
@@ -241,7 +255,7 @@ class FlexibleArmModel:
             D[s, s] = link.damping * lm.K  # stiffness-proportional structural damping
         self.damping_matrix = D
         self.bias = (ca.jtimes(p, q, dq) - ca.gradient(T, q) + ca.gradient(V, q)
-                     + ca.mtimes(D, dq))
+                     + ca.mtimes(_sparse(D), dq))
 
     def _functions(self):
         x, tau = self.x, self.tau
