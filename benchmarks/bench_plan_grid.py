@@ -1,6 +1,12 @@
 """Convergence grid of the planner (issue 6): presets x element counts (and --modes 2) x
 N x durations from near the rigid minimum time to three times it; 90 deg on every joint.
 Prints a table and writes results/plan_grid.json.  Verification is off (solver figures only).
+
+Which cases are feasible is not known in advance: 1.1 T_min (rigid bound) can be below the
+flexible arm's minimum time.  So every model/grid is also planned with free time (minimum
+time), and a fixed-duration case counts as feasible when its duration is at least that
+minimum, ``T_free``.  A case below ``T_free`` that reports infeasible is consistent; one below
+it that converges shows that the free-time solve stopped at a local optimum (reported).
 Run: ``python benchmarks/bench_plan_grid.py [--quick]``.
 """
 import sys
@@ -23,6 +29,16 @@ def main(quick=False):
         for elements, modes in (variants[:2] if quick else variants):
             model = fa.FlexibleArmModel(preset, elements=elements, modes=modes)
             for N in ((50,) if quick else (50, 100)):
+                t0 = time.perf_counter()
+                try:
+                    pf = plan(model, goal=goal, free_time=True, intervals=N, verify=False,
+                              baseline=False)
+                    T_free = pf.duration / T_min if pf.success else None
+                    free_note = f"free time: {pf.iterations} it, {pf.solve_time:.1f} s"
+                except fa.FlexarmError as exc:
+                    T_free, free_note = None, f"free time failed: {str(exc)[:40]}"
+                print(f"{preset} {elements} el modes {modes} N {N}: T_free/T_min = {T_free} "
+                      f"({free_note}, {time.perf_counter() - t0:.1f} s)", flush=True)
                 for factor in (1.1, 2.0, 3.0):
                     t0 = time.perf_counter()
                     try:
@@ -34,13 +50,23 @@ def main(quick=False):
                     rows.append({"preset": preset, "elements": elements, "modes": modes,
                                  "N": N, "T_over_Tmin": factor, "success": ok,
                                  "iterations": it, "solve_s": st,
-                                 "total_s": time.perf_counter() - t0, "status": msg})
+                                 "total_s": time.perf_counter() - t0, "status": msg,
+                                 "T_free_over_Tmin": T_free,
+                                 "feasible": T_free is not None and factor >= T_free - 1e-9})
                     print(rows[-1], flush=True)
-    n_ok = sum(r["success"] for r in rows)
-    targets = [{"what": "every feasible case converges", "target": f"{len(rows)}/{len(rows)}",
-                "measured": f"{n_ok}/{len(rows)}", "met": n_ok == len(rows)}]
+    feas = [r for r in rows if r["feasible"]]
+    below = [r for r in rows if not r["feasible"]]
+    n_ok = sum(r["success"] for r in feas)
+    n_inf = sum((not r["success"]) and "nfeasib" in r["status"] for r in below)
+    targets = [{"what": "every feasible case (duration >= free-time minimum) converges",
+                "target": f"{len(feas)}/{len(feas)}", "measured": f"{n_ok}/{len(feas)}",
+                "met": n_ok == len(feas)},
+               {"what": "cases below the free-time minimum report infeasible",
+                "target": f"{len(below)}/{len(below)}", "measured": f"{n_inf}/{len(below)}",
+                "met": n_inf == len(below)}]
     return report("plan_grid", rows, ["preset", "elements", "modes", "N", "T_over_Tmin",
-                                      "success", "iterations", "solve_s", "status"], targets)
+                                      "T_free_over_Tmin", "success", "iterations", "solve_s",
+                                      "status"], targets)
 
 
 if __name__ == "__main__":

@@ -162,3 +162,28 @@ def test_fast_function_matrix_arguments_are_column_major():
     f = ca.Function("f", [X], [X * ca.DM([[1, 10], [100, 1000], [1e4, 1e5]])])
     v = np.arange(6.0).reshape(3, 2)
     np.testing.assert_array_equal(FastFunction(f)(v), np.array(f(v)))
+
+
+def test_modal_coordinates_keep_the_model_sparse_and_exact():
+    """In a single link's clamped modes M_ee = I and K = Ω²: the symbolic model must keep that
+    sparsity (the planner's KKT systems depend on it; a dense M made the full-basis plan 4x
+    slower) and still equal the nodal model in the change of variables w = Φ η."""
+    full = FlexibleArmModel(seed_arm(8))
+    for k in (16, 3):
+        red = FlexibleArmModel(seed_arm(8), modes=k)
+        assert red.mass_matrix.nnz() == 1 + 2 * k + k          # θθ, θη row/column, diagonal
+        a = ca.SX.sym("a", red.nq)
+        r = red.implicit_dynamics(red.x, a, red.tau)
+        assert ca.jacobian(r, a).nnz() == 1 + 3 * k
+        T = np.zeros((full.nq, red.nq))
+        T[0, 0] = 1.0
+        T[1:, 1:] = red.links[0].basis
+        rng = np.random.default_rng(3)
+        eta, deta = rng.normal(0, 1e-2, red.nq), rng.normal(0, 1e-1, red.nq)
+        xf = np.concatenate([T @ eta, T @ deta])
+        Mf = np.array(ca.Function("M", [full.x], [full.mass_matrix])(xf))
+        Mr = np.array(ca.Function("M", [red.x], [red.mass_matrix])(np.concatenate([eta, deta])))
+        assert np.allclose(Mr, T.T @ Mf @ T, rtol=0, atol=1e-12 * np.abs(Mf).max())
+        fr = np.array(ca.Function("f", [red.x], [red.bias])(np.concatenate([eta, deta])))
+        ff = np.array(ca.Function("f", [full.x], [full.bias])(xf))
+        assert np.allclose(fr.ravel(), T.T @ ff.ravel(), rtol=1e-9, atol=1e-9 * np.abs(ff).max())

@@ -162,6 +162,30 @@ def test_warm_start_from_an_earlier_plan_converges_faster():
     assert near.success and near.iterations <= first.iterations
 
 
+def test_warm_start_on_the_same_grid_starts_at_the_earlier_solution():
+    """The warm plan's own variables are the initial point (its accelerations solve the
+    dynamics); resampling its polynomials started at a constraint violation of 8e4."""
+    model = _paper(4)
+    first = plan(model, goal=np.pi / 2, duration=0.5, intervals=50, verify=False)
+    again = plan(model, goal=np.pi / 2, duration=0.5, intervals=50, verify=False,
+                 warm_start=first, max_iter=0)
+    assert first.success and again.max_violation < 1e-2
+
+
+def test_minimum_time_is_not_longer_than_a_feasible_fixed_duration():
+    """Seed arm, 4 elements: 1.1 T_min is feasible with fixed duration, so minimum time must
+    find no more than that (with the old elastic weight it stopped at 1.153 T_min)."""
+    model = _paper(4)
+    T_r = rigid_minimum_time(model, np.pi / 2)
+    fixed = plan(model, goal=np.pi / 2, duration=1.1 * T_r, intervals=50, verify=False,
+                 baseline=False)
+    assert fixed.success, fixed.message
+    free = plan(model, goal=np.pi / 2, free_time=True, intervals=50, verify=False,
+                baseline=False)
+    assert free.success, free.message
+    assert T_r <= free.duration <= 1.1 * T_r
+
+
 def test_plan_npz_and_csv_round_trip(tmp_path):
     import json
     p = plan(_paper(1), goal=np.pi / 2, duration=1.0, intervals=30, verify=False)

@@ -161,8 +161,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         Collocation grid: N intervals of ``degree`` points, "radau" (default) or "legendre".
     weights : dict, optional
         Objective weights, keys ``time`` (free time only), ``effort`` (∫(τ/τ_max)² dt/T),
-        ``rate`` (∫(τ̇ T/τ_max)² dt/T) and ``tip`` (∫(w_tip/w_ref)² dt/T).  Defaults: fixed
-        time {effort 1, rate 1e-4}; free time {time 1, effort 1e-3, rate 1e-6}.
+        ``rate`` (∫(τ̇ T/τ_max)² dt/T), ``tip`` (∫(w_tip/w_ref)² dt/T) and ``elastic`` (a
+        regulariser: mean square of the elastic coordinates and rates, each over its quasi-static
+        size in the rigid-plan guess).  Defaults: fixed time {effort 1, rate 1e-4, elastic 1e-3};
+        free time {time 1, effort 1e-3, rate 1e-6, elastic 1e-5}.
     warm_start : PlanResult, optional
         An earlier plan of the same arm: its trajectory is the initial guess (and, for the same
         grid, its multipliers warm-start IPOPT).
@@ -200,7 +202,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
                              "number of seconds > 0")
     w = dict(DEFAULT_WEIGHTS)
     if req.free_time:
-        w.update({"effort": 1e-3, "rate": 1e-6})
+        # the elastic regularisation stays tiny: at 1e-3 it bought less modal motion with
+        # time (seed arm, 4 elements: 1.153 T_min instead of 1.097 T_min, while 1.1 T_min is
+        # feasible)
+        w.update({"effort": 1e-3, "rate": 1e-6, "elastic": 1e-5})
     for k, v in (weights or {}).items():
         if k not in w:
             raise PlanInputError(f"weights: unknown key {k!r}; known keys: {', '.join(w)}")
@@ -270,7 +275,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
             raise PlanInputError("warm_start must be a plan of a model with the same "
                                  f"coordinates ({model.nq}); plan the new arm cold, or "
                                  "warm-start from a plan of the same element counts")
-        guess = flexible_guess(pm, rigid, req, T_guess, warm_start, to_user)[0]
+        # fixed duration: the warm plan is stretched to it; free time: it keeps its own
+        # duration (stretching it to the rigid optimum would start far from feasible)
+        T_w = warm_start.duration if req.free_time else T_guess
+        guess = flexible_guess(pm, rigid, req, T_w, warm_start, to_user)[0]
     # objective normalised by the rigid plan's torque size, so it is of order one
     tau_ref = np.maximum(np.max(np.abs(rigid.sol["X"][:, 2 * rs.nq:]), axis=0),
                          1e-3 * np.where(np.isfinite(req.torque_limit), req.torque_limit, 1.0))

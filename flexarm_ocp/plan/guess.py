@@ -41,6 +41,16 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     from .collocation import collocation_matrices
     c = collocation_matrices(d, req.scheme)[0]
     tc = tb[:-1, None] + h * c[None, 1:]
+    if warm_start is not None and _same_grid(warm_start, req, nq, to_user):
+        # the same grid and coordinates: take the solution's own variables (its accelerations
+        # solve the dynamics; differentiated polynomials would not), stretched in time
+        sol, sc = warm_start._outcome.sol, warm_start.duration / T
+        X, Xc = sol["X"].copy(), sol["Xc"].copy()
+        for Y in (X, Xc):
+            Y[..., nq:2 * nq] /= sc
+        guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] / sc**2, U=sol["U"] / sc)
+        tip = np.array([float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in X])
+        return guess, {"tip_ref": float(np.max(np.abs(tip)))}
     if warm_start is not None:
         Tw = warm_start.duration
         sc = Tw / T
@@ -122,3 +132,14 @@ def flexible_scales(pm, guess, req, T, eq_start):
     res = np.abs(M) @ acs + np.abs(K) @ qs
     res[j] += taus
     return Scales(q=qs, dq=dqs, a=acs, tau=taus, u=4 * taus / T, residual=res, T=T)
+
+
+def _same_grid(warm_start, req, nq, to_user):
+    """Whether a warm start was solved on this collocation grid in these coordinates."""
+    o, r = getattr(warm_start, "_outcome", None), getattr(warm_start, "request", None)
+    if o is None or r is None or warm_start._pm.nq != nq:
+        return False
+    if to_user is not None and not np.array_equal(warm_start._to_user, to_user):
+        return False
+    return (r.intervals, r.degree, r.scheme) == (req.intervals, req.degree, req.scheme) \
+        and o.sol["A"].shape[2] == nq
