@@ -19,6 +19,29 @@ from flexarm_ocp.plan import plan, rigid_minimum_time
 from _common import report
 
 
+def grid_targets(rows):
+    """Targets of the grid: a case is feasible when it converged or its duration is at least
+    the free-time minimum of its model and grid; every such case must converge, and every
+    other case must report infeasibility.  Marks each row's ``feasible``."""
+    for r in rows:
+        r["feasible"] = bool(r["success"]) or (r["T_free_over_Tmin"] is not None and
+                                               r["T_over_Tmin"] >= r["T_free_over_Tmin"])
+    feas = [r for r in rows if r["feasible"]]
+    below = [r for r in rows if not r["feasible"]]
+    n_ok = sum(r["success"] for r in feas)
+    n_inf = sum("nfeasib" in r["status"] for r in below)
+    local = sum(r["success"] and r["T_free_over_Tmin"] is not None
+                and r["T_over_Tmin"] < r["T_free_over_Tmin"] for r in rows)
+    return [{"what": "every feasible case (converged, or duration >= free-time minimum) "
+                     "converges", "target": f"{len(feas)}/{len(feas)}",
+             "measured": f"{n_ok}/{len(feas)}", "met": n_ok == len(feas)},
+            {"what": "cases below the free-time minimum that fail report infeasibility",
+             "target": f"{len(below)}/{len(below)}", "measured": f"{n_inf}/{len(below)}",
+             "met": n_inf == len(below)},
+            {"what": "converged below the free-time minimum (free time stopped at a local "
+                     "optimum)", "target": "0", "measured": str(local), "met": local == 0}]
+
+
 def main(quick=False):
     rows = []
     variants = [(1, None), (2, None), (4, None), (8, None), (8, 2)]
@@ -51,19 +74,9 @@ def main(quick=False):
                                  "N": N, "T_over_Tmin": factor, "success": ok,
                                  "iterations": it, "solve_s": st,
                                  "total_s": time.perf_counter() - t0, "status": msg,
-                                 "T_free_over_Tmin": T_free,
-                                 "feasible": T_free is not None and factor >= T_free - 1e-9})
+                                 "T_free_over_Tmin": T_free, "free_time": free_note})
                     print(rows[-1], flush=True)
-    feas = [r for r in rows if r["feasible"]]
-    below = [r for r in rows if not r["feasible"]]
-    n_ok = sum(r["success"] for r in feas)
-    n_inf = sum((not r["success"]) and "nfeasib" in r["status"] for r in below)
-    targets = [{"what": "every feasible case (duration >= free-time minimum) converges",
-                "target": f"{len(feas)}/{len(feas)}", "measured": f"{n_ok}/{len(feas)}",
-                "met": n_ok == len(feas)},
-               {"what": "cases below the free-time minimum report infeasible",
-                "target": f"{len(below)}/{len(below)}", "measured": f"{n_inf}/{len(below)}",
-                "met": n_inf == len(below)}]
+    targets = grid_targets(rows)
     return report("plan_grid", rows, ["preset", "elements", "modes", "N", "T_over_Tmin",
                                       "T_free_over_Tmin", "success", "iterations", "solve_s",
                                       "status"], targets)

@@ -10,12 +10,25 @@ Rows: fa.simulate with its default (CVODES BDF) and the other methods, and scipy
 error of the joint angle and of the tip deflection against a CVODES Adams reference at
 rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
 extrapolated linearly (marked ``extrapolated``).  One extra row runs the default integrator from
-simulate's default start (static equilibrium, joint released), which excites every mode.
+simulate's default start (static equilibrium, joint released), which excites every mode; another
+runs CVODES on the same right-hand side and Jacobian generated as C and compiled with gcc -O2
+(skipped without gcc), to show what compiled evaluation alone would gain.
+
+Why the steps are many: ``results/simulate_modes.json`` expands the elastic coordinates of a
+0.5 s reference run in the clamped modes and lists, per mode, how far it oscillates about its
+running mean and what that moves the tip by.  At rtol 1e-8 (about 1e-10 m on the ~1 cm
+deflection) every mode's oscillation is above the tolerance, so error control must resolve the
+highest mode's period.
 
 Run: ``python benchmarks/bench_simulate.py [--quick] [--cap S]`` (quick: 1 s of motion).
 """
 import sys
 import time
+
+import os
+import shutil
+import subprocess
+import tempfile
 
 import casadi as ca
 import numpy as np
@@ -58,6 +71,63 @@ def scipy_run(model, T, grid, method, cap, rtol=1e-8, atol=1e-10):
         wall = time.perf_counter() - t0
         return {"x": None, "wall": float(cap * T / max(reached[0], 1e-9)), "finished": False,
                 "note": f"stopped at t = {reached[0]:.3g} s after {cap:g} s; extrapolated"}
+
+
+def compiled_run(model, times, x0):
+    """CVODES (BDF, as simulate's default, rtol 1e-8, atol 1e-10) on the ODE and its Jacobian
+    generated as C and compiled with gcc -O2; None without gcc."""
+    if shutil.which("gcc") is None:
+        return None
+    xm = ca.MX.sym("x", model.nx)
+    ode = ca.vertcat(xm[model.nq:], _forward_acceleration(model)(ca.vertcat(
+        xm, ca.DM.zeros(model.n_joints))))
+    f = ca.Function("f", [xm], [ode], ["x"], ["ode"])
+    jac = ca.Function("jac_f", [xm, ca.MX.sym("out", model.nx)], [ca.jacobian(ode, xm)])
+    with tempfile.TemporaryDirectory() as tmp:
+        cwd = os.getcwd()
+        os.chdir(tmp)
+        try:
+            t0 = time.perf_counter()
+            cg = ca.CodeGenerator("rhs.c", {"with_header": False})
+            cg.add(f)
+            cg.add(jac)
+            cg.generate()
+            subprocess.run(["gcc", "-O2", "-fPIC", "-shared", "rhs.c", "-o", "rhs.so"],
+                           check=True)
+            fe = ca.external("f", os.path.join(tmp, "rhs.so"))
+            compile_s = time.perf_counter() - t0
+            x = ca.MX.sym("x", model.nx)
+            grid = [float(t) for t in times[1:]]
+            F = ca.integrator("F", "cvodes", {"x": x, "ode": fe(x)}, 0.0, grid,
+                              {"reltol": 1e-8, "abstol": 1e-10, "max_num_steps": 10**8,
+                               "linear_solver": "csparse"})
+            t0 = time.perf_counter()
+            X = np.array(F(x0=x0)["xf"]).T
+            wall = time.perf_counter() - t0
+            steps = int(F.stats()["nsteps"])
+        finally:
+            os.chdir(cwd)
+    return {"x": np.vstack([x0, X]), "wall": wall, "steps": steps, "compile_s": compile_s}
+
+
+def mode_content(model, T=0.5):
+    """Per clamped mode: frequency, oscillation about its running mean, and its tip share."""
+    ref = simulate(model, T, x0=np.zeros(model.nq), method="adams", rtol=1e-11, atol=1e-13,
+                   output_dt=1e-5)
+    modes = model.modal_analysis(clamped=True, gravity=False)
+    e = [i for i in range(model.nq) if i not in list(model.joint_indices)]
+    S = modes.shapes[e]
+    eta = np.linalg.lstsq(S, ref.x[:, e].T, rcond=None)[0]
+    tip_row = S[-2]  # w(L) is the last link's second-to-last nodal coordinate
+    rows = []
+    for k, f_hz in enumerate(modes.frequencies_hz):
+        n = max(3, int(round(1.0 / (f_hz * 1e-5))))   # samples in one period
+        osc = (eta[k] - np.convolve(eta[k], np.ones(n) / n, mode="same"))[n:-n]
+        amp = float(np.max(np.abs(osc)))
+        rows.append({"mode": k + 1, "frequency_hz": float(f_hz), "oscillation": amp,
+                     "tip_oscillation_m": amp * abs(float(tip_row[k])),
+                     "tip_rate_oscillation_m_s": amp * abs(float(tip_row[k])) * 2 * np.pi * f_hz})
+    return rows
 
 
 def accuracy(model, x, ref, n):
@@ -112,6 +182,14 @@ def main(quick=False, cap=60.0):
             "cpu_s": cpu, "steps": None, "energy_drift": drift, "err_theta_rad": e_th,
             "err_tip_m": e_w, "finished": out["finished"], "note": out["note"]})
         print(rows[-1])
+    comp = compiled_run(model, grid, x0)
+    if comp is not None:
+        e_th, e_w = accuracy(model, comp["x"], ref.x, grid.size)
+        rows.append({"tool": "CasADi CVODES", "method": "BDF on gcc -O2 compiled RHS + Jacobian",
+                     "wall_s": comp["wall"], "cpu_s": None, "steps": comp["steps"],
+                     "energy_drift": None, "err_theta_rad": e_th, "err_tip_m": e_w,
+                     "finished": True, "note": f"compile {comp['compile_s']:.1f} s"})
+        print(rows[-1])
     c0 = time.process_time()
     res = simulate(model, T)  # default start: static equilibrium, joint released
     rows.append({"tool": "fa.simulate", "method": "cvodes, x0 = default equilibrium",
@@ -119,6 +197,9 @@ def main(quick=False, cap=60.0):
                  "steps": res.steps, "energy_drift": res.energy_drift(), "err_theta_rad": None,
                  "err_tip_m": None, "finished": res.success, "note": "every FE mode excited"})
     print(rows[-1])
+    report("simulate_modes", mode_content(model), ["mode", "frequency_hz", "oscillation",
+                                                    "tip_oscillation_m",
+                                                    "tip_rate_oscillation_m_s"], [])
     default = rows[0]
     target = {"what": f"paper arm, 8 elements, {T:g} s under gravity, rtol 1e-8, default "
                       "integrator (wall time)", "target": "< 0.5 s",
