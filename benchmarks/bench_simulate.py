@@ -15,7 +15,7 @@ runs CVODES on the same right-hand side and Jacobian generated as C and compiled
 (skipped without gcc), to show what compiled evaluation alone would gain.
 
 Why the steps are many: ``results/simulate_modes.json`` expands the elastic coordinates of a
-0.5 s reference run in the clamped modes and lists, per mode, how far it oscillates about its
+1 s reference run in the clamped modes and lists, per mode, how far it oscillates about its
 running mean and what that moves the tip by.  At rtol 1e-8 (about 1e-10 m on the ~1 cm
 deflection) every mode's oscillation is above the tolerance, so error control must resolve the
 highest mode's period.
@@ -110,7 +110,7 @@ def compiled_run(model, times, x0):
     return {"x": np.vstack([x0, X]), "wall": wall, "steps": steps, "compile_s": compile_s}
 
 
-def mode_content(model, T=0.5):
+def mode_content(model, T=1.0):
     """Per clamped mode: frequency, oscillation about its running mean, and its tip share."""
     ref = simulate(model, T, x0=np.zeros(model.nq), method="adams", rtol=1e-11, atol=1e-13,
                    output_dt=1e-5)
@@ -122,8 +122,11 @@ def mode_content(model, T=0.5):
     rows = []
     for k, f_hz in enumerate(modes.frequencies_hz):
         n = max(3, int(round(1.0 / (f_hz * 1e-5))))   # samples in one period
-        osc = (eta[k] - np.convolve(eta[k], np.ones(n) / n, mode="same"))[n:-n]
-        amp = float(np.max(np.abs(osc)))
+        if 4 * n < eta.shape[1]:
+            osc = (eta[k] - np.convolve(eta[k], np.ones(n) / n, mode="same"))[n:-n]
+            amp = float(np.max(np.abs(osc)))
+        else:  # a period not much shorter than the run: half its range
+            amp = float(np.ptp(eta[k]) / 2)
         rows.append({"mode": k + 1, "frequency_hz": float(f_hz), "oscillation": amp,
                      "tip_oscillation_m": amp * abs(float(tip_row[k])),
                      "tip_rate_oscillation_m_s": amp * abs(float(tip_row[k])) * 2 * np.pi * f_hz})
@@ -182,7 +185,7 @@ def main(quick=False, cap=60.0):
             "cpu_s": cpu, "steps": None, "energy_drift": drift, "err_theta_rad": e_th,
             "err_tip_m": e_w, "finished": out["finished"], "note": out["note"]})
         print(rows[-1])
-    comp = compiled_run(model, grid, x0)
+    comp = compiled_run(model, grid, np.zeros(model.nx))
     if comp is not None:
         e_th, e_w = accuracy(model, comp["x"], ref.x, grid.size)
         rows.append({"tool": "CasADi CVODES", "method": "BDF on gcc -O2 compiled RHS + Jacobian",

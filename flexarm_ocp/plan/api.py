@@ -275,9 +275,15 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
             raise PlanInputError("warm_start must be a plan of a model with the same "
                                  f"coordinates ({model.nq}); plan the new arm cold, or "
                                  "warm-start from a plan of the same element counts")
-        # fixed duration: the warm plan is stretched to it; free time: it keeps its own
-        # duration (stretching it to the rigid optimum would start far from feasible)
-        T_w = warm_start.duration if req.free_time else T_guess
+        # fixed duration: the warm plan is stretched to it; free time: it keeps its duration
+        # relative to the rigid bound (its own duration for the same arm and limits;
+        # stretching it to the rigid optimum started far from feasible)
+        T_w = T_guess
+        if req.free_time:
+            T_w = warm_start.duration
+            T_min_w = getattr(warm_start, "rigid_min_time", None)
+            if T_min is not None and T_min_w:
+                T_w *= T_min / T_min_w
         guess = flexible_guess(pm, rigid, req, T_w, warm_start, to_user)[0]
     # objective normalised by the rigid plan's torque size, so it is of order one
     tau_ref = np.maximum(np.max(np.abs(rigid.sol["X"][:, 2 * rs.nq:]), axis=0),
