@@ -49,8 +49,7 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
         for Y in (X, Xc):
             Y[..., nq:2 * nq] /= sc
         guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] / sc**2, U=sol["U"] / sc)
-        tip = np.array([float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in X])
-        return guess, {"tip_ref": float(np.max(np.abs(tip)))}
+        return guess, {"tip_ref": _tip_size(pm, X)}
     if warm_start is not None:
         Tw = warm_start.duration
         sc = Tw / T
@@ -68,8 +67,7 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
         Ac = Ac / sc**2
         U = np.diff(Xb[:, 2 * nq:], axis=0) / h
         guess = dict(T=T, X=Xb, Xc=Xcc.reshape(N, d, -1), A=Ac.reshape(N, d, nq), U=U)
-        tip = np.array([float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in Xb])
-        return guess, {"tip_ref": float(np.max(np.abs(tip)))}
+        return guess, {"tip_ref": _tip_size(pm, Xb)}
     R = rigid.sol
     th_b, dth_b = R["X"][:, :n], R["X"][:, n:2 * n]
     th_c, dth_c = R["Xc"][:, :, :n].reshape(-1, n), R["Xc"][:, :, n:2 * n].reshape(-1, n)
@@ -96,8 +94,7 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     X[:, 2 * nq:] = np.clip(X[:, 2 * nq:], -lim, lim)
     Xc[:, :, 2 * nq:] = np.clip(Xc[:, :, 2 * nq:], -lim, lim)
     U = np.diff(X[:, 2 * nq:], axis=0) / h
-    tip = np.array([float(pm.tip(np.concatenate([x, np.zeros(nq)]))[2]) for x in q[:nb]])
-    return dict(T=T, X=X, Xc=Xc, A=A, U=U), {"tip_ref": float(np.max(np.abs(tip)))}
+    return dict(T=T, X=X, Xc=Xc, A=A, U=U), {"tip_ref": _tip_size(pm, q[:nb])}
 
 
 def flexible_scales(pm, guess, req, T, eq_start):
@@ -143,3 +140,10 @@ def _same_grid(warm_start, req, nq, to_user):
         return False
     return (r.intervals, r.degree, r.scheme) == (req.intervals, req.degree, req.scheme) \
         and o.sol["A"].shape[2] == nq
+
+
+def _tip_size(pm, X):
+    """Largest |tip deflection| over the rows of X (each starting with q)."""
+    nq = pm.nq
+    tip = [float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in X]
+    return float(np.max(np.abs(tip)))
