@@ -11,8 +11,8 @@ error of the joint angle and of the tip deflection against a CVODES Adams refere
 rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
 extrapolated linearly (marked ``extrapolated``).  One extra row runs the default integrator from
 simulate's default start (static equilibrium, joint released), which excites every mode; another
-runs CVODES on the same right-hand side and Jacobian generated as C and compiled with gcc -O2
-(skipped without gcc), to show what compiled evaluation alone would gain.
+is the default integrator with ``compiled=True`` (right-hand side and Jacobian as C compiled
+with gcc -O2; compile time excluded, as build time is for the others; skipped without gcc).
 
 Why the steps are many: ``results/simulate_modes.json`` expands the elastic coordinates of a
 1 s reference run in the clamped modes and lists, per mode, how far it oscillates about its
@@ -25,16 +25,12 @@ Run: ``python benchmarks/bench_simulate.py [--quick] [--cap S]`` (quick: 1 s of 
 import sys
 import time
 
-import os
-import shutil
-import subprocess
-import tempfile
-
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
 import flexarm_ocp as fa
+from flexarm_ocp.compiled import compiler
 from flexarm_ocp.fastcall import FastFunction
 from flexarm_ocp.simulate import _forward_acceleration, simulate
 from _common import report
@@ -71,43 +67,6 @@ def scipy_run(model, T, grid, method, cap, rtol=1e-8, atol=1e-10):
         wall = time.perf_counter() - t0
         return {"x": None, "wall": float(cap * T / max(reached[0], 1e-9)), "finished": False,
                 "note": f"stopped at t = {reached[0]:.3g} s after {cap:g} s; extrapolated"}
-
-
-def compiled_run(model, times, x0):
-    """CVODES (BDF, as simulate's default, rtol 1e-8, atol 1e-10) on the ODE and its Jacobian
-    generated as C and compiled with gcc -O2; None without gcc."""
-    if shutil.which("gcc") is None:
-        return None
-    xm = ca.MX.sym("x", model.nx)
-    ode = ca.vertcat(xm[model.nq:], _forward_acceleration(model)(ca.vertcat(
-        xm, ca.DM.zeros(model.n_joints))))
-    f = ca.Function("f", [xm], [ode], ["x"], ["ode"])
-    jac = ca.Function("jac_f", [xm, ca.MX.sym("out", model.nx)], [ca.jacobian(ode, xm)])
-    with tempfile.TemporaryDirectory() as tmp:
-        cwd = os.getcwd()
-        os.chdir(tmp)
-        try:
-            t0 = time.perf_counter()
-            cg = ca.CodeGenerator("rhs.c", {"with_header": False})
-            cg.add(f)
-            cg.add(jac)
-            cg.generate()
-            subprocess.run(["gcc", "-O2", "-fPIC", "-shared", "rhs.c", "-o", "rhs.so"],
-                           check=True)
-            fe = ca.external("f", os.path.join(tmp, "rhs.so"))
-            compile_s = time.perf_counter() - t0
-            x = ca.MX.sym("x", model.nx)
-            grid = [float(t) for t in times[1:]]
-            F = ca.integrator("F", "cvodes", {"x": x, "ode": fe(x)}, 0.0, grid,
-                              {"reltol": 1e-8, "abstol": 1e-10, "max_num_steps": 10**8,
-                               "linear_solver": "csparse"})
-            t0 = time.perf_counter()
-            X = np.array(F(x0=x0)["xf"]).T
-            wall = time.perf_counter() - t0
-            steps = int(F.stats()["nsteps"])
-        finally:
-            os.chdir(cwd)
-    return {"x": np.vstack([x0, X]), "wall": wall, "steps": steps, "compile_s": compile_s}
 
 
 def mode_content(model, T=1.0):
@@ -158,6 +117,9 @@ def main(quick=False, cap=60.0):
                                                       "step_size": 1e-3}),
             ("fa.simulate", "rosenbrock fixed 0.25 ms", {"method": "rosenbrock",
                                                          "step_size": 2.5e-4})]
+    if compiler() is not None:
+        runs.append(("fa.simulate", "cvodes, compiled=True", {"method": "cvodes",
+                                                              "compiled": True}))
     for tool, label, kw in runs:
         kw = dict({"method": label.split()[0]} if not kw else kw)
         simulate(model, 0.01, x0=x0, **kw)  # build and cache the integrator once
@@ -184,14 +146,6 @@ def main(quick=False, cap=60.0):
             " + CasADi Jacobian" if method != "LSODA" else ""), "wall_s": out["wall"],
             "cpu_s": cpu, "steps": None, "energy_drift": drift, "err_theta_rad": e_th,
             "err_tip_m": e_w, "finished": out["finished"], "note": out["note"]})
-        print(rows[-1])
-    comp = compiled_run(model, grid, np.zeros(model.nx))
-    if comp is not None:
-        e_th, e_w = accuracy(model, comp["x"], ref.x, grid.size)
-        rows.append({"tool": "CasADi CVODES", "method": "BDF on gcc -O2 compiled RHS + Jacobian",
-                     "wall_s": comp["wall"], "cpu_s": None, "steps": comp["steps"],
-                     "energy_drift": None, "err_theta_rad": e_th, "err_tip_m": e_w,
-                     "finished": True, "note": f"compile {comp['compile_s']:.1f} s"})
         print(rows[-1])
     c0 = time.process_time()
     res = simulate(model, T)  # default start: static equilibrium, joint released

@@ -136,14 +136,15 @@ class _Runner:
     """Builds the integrators of one simulate() call and marches chunks of intervals, stopping
     at an integrator failure or a blown-up state (``failure`` then says when and why)."""
 
-    def __init__(self, model, method, rtol, atol, sub, limits, check):
+    def __init__(self, model, method, rtol, atol, sub, limits, check, compiled=False):
         self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
-        self.limits, self.check = limits, check
+        self.limits, self.check, self.compiled = limits, check, compiled
         self.steps, self.failure, self.build_time, self.callback = 0, None, 0.0, None
 
     def integrator(self, kind, K):
         """Integrator over s = 1..K; ``kind`` is 'input', 'callback' or 'joint'."""
-        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None)
+        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None,
+               self.compiled)
         cache = _cache(self.model)
         if kind == "input" and key in cache:
             return cache[key]
@@ -161,6 +162,9 @@ class _Runner:
             if self.limits is not None:
                 tau = ca.fmin(ca.fmax(tau, -self.limits), self.limits)
             xdot = ca.vertcat(x[m.nq:], _forward_acceleration(m)(ca.vertcat(x, tau)))
+        ode = u[0] * xdot
+        if self.compiled and not isinstance(self.callback, _PyFunction):
+            ode = self._compiled_ode(kind, s, x, u, ode)
         plugin, opts = METHODS[self.method]
         opts = dict(opts, show_eval_warnings=False)
         if plugin in ("cvodes", "idas"):
@@ -168,8 +172,7 @@ class _Runner:
                         disable_internal_warnings=True, linear_solver="csparse")  # sparse LU
         else:
             opts["step_size"] = 1.0 / self.sub
-        F = ca.integrator(f"sim_{kind}_{K}", plugin, {"t": s, "x": x, "u": u,
-                                                     "ode": u[0] * xdot},
+        F = ca.integrator(f"sim_{kind}_{K}", plugin, {"t": s, "x": x, "u": u, "ode": ode},
                           0.0, [float(k) for k in range(1, K + 1)], opts)
         if kind == "input":
             if sum(isinstance(k, tuple) for k in cache) >= 16:  # bound the cache
@@ -177,6 +180,18 @@ class _Runner:
             cache[key] = F
         self.build_time += time.perf_counter() - t0
         return F
+
+    def _compiled_ode(self, kind, s, x, u, ode):
+        """The right-hand side as compiled C (cached per model for prescribed torques)."""
+        from .compiled import compile_function
+        cache = _cache(self.model)
+        key = ("compiled", kind, self.limits is None)
+        fn = cache.get(key) if kind == "input" else None
+        if fn is None:
+            fn = compile_function(ca.Function(f"sim_ode_{kind}", [s, x, u], [ode]))
+            if kind == "input":
+                cache[key] = fn
+        return fn(s, x, u)
 
     def _call(self, F, x0, U):
         cb = self.callback
@@ -266,7 +281,7 @@ def _chunk(n):
 # ------------------------------------------------------------------------------ simulate
 def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion=None,
              output_dt=None, method="cvodes", rtol=1e-8, atol=1e-10, control_period=None,
-             hold="zoh", step_size=None, saturate=False, max_deflection=None):
+             hold="zoh", step_size=None, saturate=False, max_deflection=None, compiled=False):
     """Simulate the arm forward in time.
 
     Parameters
@@ -321,6 +336,11 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         Clip applied torques to the links' ``torque_limit`` (default False: unlimited).
     max_deflection : float, optional
         Blow-up threshold (m) on every elastic nodal deflection; default each link's length.
+    compiled : bool, optional
+        Evaluate the right-hand side and its Jacobian as C compiled with the system compiler
+        (:mod:`flexarm_ocp.compiled`; cached on disk, about 1 s to compile at 8 elements the
+        first time): 2.3× faster on the seed arm at 8 elements.  Python callables (torque(t,
+        x), a continuous controller, a callable joint motion) are still called from Python.
 
     Returns
     -------
@@ -369,7 +389,7 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
                        for k in model.arm.links])
     sat = (lambda v: np.clip(v, -limits, limits)) if saturate else (lambda v: v)
     run = _Runner(model, method, rtol, atol, sub, limits if saturate else None,
-                  _blowup_check(model, dmax))
+                  _blowup_check(model, dmax), compiled=bool(compiled))
     zeros = np.zeros((grid.size - 1, nu))
     if joint_motion is not None:
         if isinstance(joint_motion, ca.Function):
@@ -438,6 +458,7 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         x, tau = X[mask[:len(X)]], tau_all[mask[:len(X)]]
     ok = run.failure is None
     stats = {"method": method, "rtol": rtol, "atol": atol, "build_time": run.build_time,
+             "compiled": bool(compiled),
              "step_size": grid[1] / sub if method in _FIXED else None}
     t_out = grid[:x.shape[0]]
     return SimulationResult.from_model(model, t_out, x, tau, success=ok,

@@ -1,0 +1,58 @@
+"""Compiled right-hand sides (simulate(..., compiled=True)): same numbers as CasADi's virtual
+machine, a disk cache, and a clear error without a C compiler."""
+import numpy as np
+import pytest
+
+import flexarm_ocp.compiled as compiled
+from flexarm_ocp.cli import main
+from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp.simulate import simulate
+
+needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+@needs_cc
+def test_compiled_runs_equal_the_virtual_machine(cache):
+    model = FlexibleArmModel("paper", elements=3)
+    times = np.linspace(0.0, 0.3, 7)
+    torque = (times, 20.0 * np.sin(10 * times)[:, None])
+    ref = simulate(model, 0.3, torque=torque, hold="linear")
+    out = simulate(model, 0.3, torque=torque, hold="linear", compiled=True)
+    assert out.success and out.stats["compiled"] and not ref.stats["compiled"]
+    assert np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
+    t = np.linspace(0.0, 0.3, 12)
+    motion = (t, (0.4 * t**2)[:, None])
+    ref = simulate(model, 0.3, joint_motion=motion)
+    out = simulate(model, 0.3, joint_motion=motion, compiled=True)
+    assert np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
+    assert np.allclose(out.tau, ref.tau, rtol=1e-9, atol=1e-9)
+    assert len(list(cache.glob("*.so"))) == 2   # one library per right-hand side
+
+
+@needs_cc
+def test_a_second_model_of_the_same_arm_loads_the_cached_library(cache, monkeypatch):
+    simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, compiled=True)
+    assert len(list(cache.glob("*.so"))) == 1
+
+    def no_compiler(*args, **kwargs):
+        raise AssertionError("the cached library should have been used")
+    monkeypatch.setattr(compiled.subprocess, "run", no_compiler)
+    res = simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, compiled=True)
+    assert res.success
+
+
+def test_missing_compiler_is_one_clear_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(compiled, "compiler", lambda: None)
+    with pytest.raises(compiled.CompilerError, match="C compiler"):
+        simulate(FlexibleArmModel("lab-rig", elements=1), 0.05, compiled=True)
+    out = tmp_path / "sim.csv"
+    code = main(["simulate", "lab-rig", "--t-final", "0.05", "--compiled", "--out", str(out),
+                 "--plot", "none"])
+    assert code == 2 and "C compiler" in capsys.readouterr().err
+    assert not out.exists()
