@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 import flexarm_ocp as fa
+from flexarm_ocp.compiled import compiler
 from _common import best_time, report
 
 
@@ -18,18 +19,20 @@ def xdot_us(model):
     return best_time(lambda: model.xdot(x, tau), repeat=7, number=2000) * 1e6
 
 
-def spin_up(model, t_final=20.0, samples=None, graph=False):
+def spin_up(model, t_final=20.0, samples=None, graph=False, compiled=False):
     """Wall time of the 20 s spin-up: the profile as a Python callable, as a CasADi function
     (``graph``, evaluated inside the integrator), or (``samples``) as that many samples of
-    its angle, which simulate turns into an in-graph C² spline."""
+    its angle, which simulate turns into an in-graph C² spline; ``compiled``: simulate's
+    compiled=True (the library is compiled by the warm-up run and loaded from the disk cache;
+    the timed run still generates and hashes the C code)."""
     w1 = model.natural_frequencies(clamped=True)[0]
     motion = fa.profiles.spin_up(1.5 * w1, 2.0, casadi=graph)
     if samples:
         ts = np.linspace(0.0, t_final, samples)
         motion = (ts, np.array([motion(t)[0] for t in ts]))
-    fa.simulate(model, 0.05, joint_motion=motion, output_dt=0.01)  # build once
+    fa.simulate(model, 0.05, joint_motion=motion, output_dt=0.01, compiled=compiled)  # build
     t0 = time.perf_counter()
-    res = fa.simulate(model, t_final, joint_motion=motion, output_dt=0.01)
+    res = fa.simulate(model, t_final, joint_motion=motion, output_dt=0.01, compiled=compiled)
     return time.perf_counter() - t0, res.success
 
 
@@ -40,6 +43,7 @@ def main():
     wall_cb, ok_cb = spin_up(stiff)
     wall_s, ok_s = spin_up(stiff, samples=1001)
     wall, ok = spin_up(stiff, graph=True)
+    wall_c, ok_c = spin_up(stiff, graph=True, compiled=True) if compiler() else (None, None)
     rows = [{"case": "one link, 8 el, stiffening: xdot", "value": xdot_us(stiff), "unit": "us"},
             {"case": "two-link, 2 modes/link: xdot", "value": xdot_us(red), "unit": "us"},
             {"case": "20 s spin-up, one link 8 el, stiffening (profile as a CasADi function)",
@@ -47,7 +51,9 @@ def main():
             {"case": "same, profile as 1001 angle samples (spline)", "value": wall_s,
              "unit": "s", "success": ok_s},
             {"case": "same, profile as a Python callable", "value": wall_cb, "unit": "s",
-             "success": ok_cb}]
+             "success": ok_cb},
+            {"case": "same, CasADi function, simulate(compiled=True)", "value": wall_c,
+             "unit": "s", "success": ok_c}]
     targets = [
         {"what": rows[0]["case"], "target": "< 30 us", "measured": f"{rows[0]['value']:.1f} us",
          "met": rows[0]["value"] < 30},
