@@ -22,12 +22,14 @@ from _common import report
 def grid_targets(rows):
     """Targets of the grid: a case is feasible when it converged or its duration is at least
     the free-time minimum of its model and grid; every such case must converge, and every
-    other case must report infeasibility.  Marks each row's ``feasible``."""
+    other case must report infeasibility (where free time failed as well, feasibility is
+    unknown and counted apart).  Marks each row's ``feasible``."""
     for r in rows:
         r["feasible"] = bool(r["success"]) or (r["T_free_over_Tmin"] is not None and
                                                r["T_over_Tmin"] >= r["T_free_over_Tmin"])
     feas = [r for r in rows if r["feasible"]]
-    below = [r for r in rows if not r["feasible"]]
+    below = [r for r in rows if not r["feasible"] and r["T_free_over_Tmin"] is not None]
+    unknown = [r for r in rows if not r["feasible"] and r["T_free_over_Tmin"] is None]
     n_ok = sum(r["success"] for r in feas)
     n_inf = sum("nfeasib" in r["status"] for r in below)
     local = sum(r["success"] and r["T_free_over_Tmin"] is not None
@@ -39,7 +41,9 @@ def grid_targets(rows):
              "target": f"{len(below)}/{len(below)}", "measured": f"{n_inf}/{len(below)}",
              "met": n_inf == len(below)},
             {"what": "converged below the free-time minimum (free time stopped at a local "
-                     "optimum)", "target": "0", "measured": str(local), "met": local == 0}]
+                     "optimum)", "target": "0", "measured": str(local), "met": local == 0},
+            {"what": "failed where free time failed too (feasibility unknown)", "target": "0",
+             "measured": str(len(unknown)), "met": not unknown}]
 
 
 def main(quick=False):

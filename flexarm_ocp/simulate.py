@@ -139,6 +139,7 @@ class _Runner:
     def __init__(self, model, method, rtol, atol, sub, limits, check, compiled=False):
         self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
         self.limits, self.check, self.compiled = limits, check, compiled
+        self.compiled_used = False
         self.steps, self.failure, self.build_time, self.callback = 0, None, 0.0, None
 
     def integrator(self, kind, K):
@@ -185,12 +186,13 @@ class _Runner:
         """The right-hand side as compiled C (cached per model for prescribed torques)."""
         from .compiled import compile_function
         cache = _cache(self.model)
-        key = ("compiled", kind, self.limits is None)
+        key = f"compiled {kind} {self.limits is None}"   # not a tuple: outside the FIFO bound
         fn = cache.get(key) if kind == "input" else None
         if fn is None:
             fn = compile_function(ca.Function(f"sim_ode_{kind}", [s, x, u], [ode]))
             if kind == "input":
                 cache[key] = fn
+        self.compiled_used = True
         return fn(s, x, u)
 
     def _call(self, F, x0, U):
@@ -339,8 +341,10 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
     compiled : bool, optional
         Evaluate the right-hand side and its Jacobian as C compiled with the system compiler
         (:mod:`flexarm_ocp.compiled`; cached on disk, about 1 s to compile at 8 elements the
-        first time): 2.3× faster on the seed arm at 8 elements.  Python callables (torque(t,
-        x), a continuous controller, a callable joint motion) are still called from Python.
+        first time): 2.3× faster on the seed arm at 8 elements.  A right-hand side that calls
+        Python — torque(t, x), a continuous controller, a callable joint motion — is not
+        compiled (a digital controller's is: the controller runs between integrator calls).
+        ``stats["compiled"]`` says whether compiled code ran.
 
     Returns
     -------
@@ -458,7 +462,7 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         x, tau = X[mask[:len(X)]], tau_all[mask[:len(X)]]
     ok = run.failure is None
     stats = {"method": method, "rtol": rtol, "atol": atol, "build_time": run.build_time,
-             "compiled": bool(compiled),
+             "compiled": run.compiled_used,
              "step_size": grid[1] / sub if method in _FIXED else None}
     t_out = grid[:x.shape[0]]
     return SimulationResult.from_model(model, t_out, x, tau, success=ok,

@@ -36,6 +36,14 @@ def test_compiled_runs_equal_the_virtual_machine(cache):
 
 
 @needs_cc
+def test_python_driven_runs_are_not_compiled_and_say_so(cache):
+    model = FlexibleArmModel("lab-rig", elements=1)
+    res = simulate(model, 0.05, torque=lambda t, x: [0.01], compiled=True)
+    assert res.success and not res.stats["compiled"]
+    assert not list(cache.glob("*.so"))
+
+
+@needs_cc
 def test_a_second_model_of_the_same_arm_loads_the_cached_library(cache, monkeypatch):
     simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, compiled=True)
     assert len(list(cache.glob("*.so"))) == 1

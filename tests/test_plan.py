@@ -170,6 +170,11 @@ def test_warm_start_on_the_same_grid_starts_at_the_earlier_solution():
     again = plan(model, goal=np.pi / 2, duration=0.5, intervals=50, verify=False,
                  warm_start=first, max_iter=0)
     assert first.success and again.max_violation < 1e-2
+    # another duration: the plan mapped onto it, q(t) = q_w(s t), rates × s, accelerations × s²
+    # (the inverse scaling started at 8e3)
+    longer = plan(model, goal=np.pi / 2, duration=0.55, intervals=50, verify=False,
+                  warm_start=first, max_iter=0)
+    assert longer.max_violation < 5.0
 
 
 def test_minimum_time_is_not_longer_than_a_feasible_fixed_duration():

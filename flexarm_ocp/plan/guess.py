@@ -22,7 +22,9 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     T : float
         Duration of the guess.
     warm_start : PlanResult, optional
-        An earlier plan; when given its trajectory (resampled onto this grid) is the guess.
+        An earlier plan; when given its trajectory, mapped onto [0, T], is the guess: its own
+        variables when it was solved on this grid in these coordinates, else its collocation
+        polynomials resampled onto this grid.
     to_user : ndarray (nq_user, nq), optional
         Planning → user coordinates of ``pm``; needed when the warm start was planned with
         other planning coordinates (another mode count): its states are carried over through
@@ -43,12 +45,14 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     tc = tb[:-1, None] + h * c[None, 1:]
     if warm_start is not None and _same_grid(warm_start, req, nq, to_user):
         # the same grid and coordinates: take the solution's own variables (its accelerations
-        # solve the dynamics; differentiated polynomials would not), stretched in time
+        # solve the dynamics; differentiated polynomials would not), mapped in time:
+        # q(t) = q_w(s t) with s = T_w/T, so rates and the torque rate scale by s, accelerations
+        # by s²
         sol, sc = warm_start._outcome.sol, warm_start.duration / T
         X, Xc = sol["X"].copy(), sol["Xc"].copy()
         for Y in (X, Xc):
-            Y[..., nq:2 * nq] /= sc
-        guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] / sc**2, U=sol["U"] / sc)
+            Y[..., nq:2 * nq] *= sc
+        guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] * sc**2, U=sol["U"] * sc)
         return guess, {"tip_ref": _tip_size(pm, X)}
     if warm_start is not None:
         Tw = warm_start.duration
@@ -62,9 +66,9 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
             Xb, Xcc = (np.hstack([X[:, :nw] @ P.T, X[:, nw:2 * nw] @ P.T, X[:, 2 * nw:]])
                        for X in (Xb, Xcc))
             Ac = Ac @ P.T
-        Xb[:, nq:2 * nq] /= sc
-        Xcc[:, nq:2 * nq] /= sc
-        Ac = Ac / sc**2
+        Xb[:, nq:2 * nq] *= sc   # q(t) = q_w(s t): rates scale by s, accelerations by s²
+        Xcc[:, nq:2 * nq] *= sc
+        Ac = Ac * sc**2
         U = np.diff(Xb[:, 2 * nq:], axis=0) / h
         guess = dict(T=T, X=Xb, Xc=Xcc.reshape(N, d, -1), A=Ac.reshape(N, d, nq), U=U)
         return guess, {"tip_ref": _tip_size(pm, Xb)}
