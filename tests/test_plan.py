@@ -191,6 +191,18 @@ def test_minimum_time_is_not_longer_than_a_feasible_fixed_duration():
     assert T_r <= free.duration <= 1.1 * T_r
 
 
+def test_infeasible_duration_names_the_shortest_plan_found():
+    """Lab rig at 1.1x the rigid bound is below its flexible minimum time (~1.17x): the
+    failure names the free-time duration, which is longer than the request."""
+    model = fa.FlexibleArmModel("lab-rig", elements=2)
+    T_r = rigid_minimum_time(model, np.pi / 2)
+    p = plan(model, goal=np.pi / 2, duration=1.1 * T_r, intervals=50, verify=False)
+    assert not p.success and "Infeasible" in p.status
+    assert 1.1 * T_r < p.shortest_found < 1.3 * T_r
+    assert f"{p.shortest_found:.4g} s" in p.message
+    assert p.summary()["shortest_found_s"] == pytest.approx(p.shortest_found)
+
+
 def test_plan_npz_and_csv_round_trip(tmp_path):
     import json
     p = plan(_paper(1), goal=np.pi / 2, duration=1.0, intervals=30, verify=False)

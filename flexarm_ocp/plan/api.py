@@ -14,6 +14,7 @@ Formulation (see :mod:`.collocation` for the transcription):
 """
 from __future__ import annotations
 
+import contextvars
 import time
 
 import numpy as np
@@ -129,6 +130,9 @@ def _rigid_bound(model, req):
     return out.sol["T"]
 
 
+# set while plan() calls itself (the free-time first step, the duration suggestion)
+_NESTED = contextvars.ContextVar("flexarm_plan_nested", default=False)
+
 DEFAULT_WEIGHTS = {"time": 1.0, "effort": 1.0, "rate": 1e-4, "tip": 0.0, "elastic": 1e-3}
 
 
@@ -236,6 +240,7 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         # lab-rig with a payload: ~400).  A fixed-duration plan at 2 T_min converges in ~10,
         # and the free-time problem warm-started from it in 35-60 (1.5 T_min: the fixed plan
         # itself took 251 iterations on the seed arm).
+        token = _NESTED.set(True)   # its failure is handled here, without a suggestion
         try:
             pre = plan(model, req.goal, req.start, duration=2.0 * T_min,
                        torque_limit=torque_limit, torque_rate_limit=torque_rate_limit,
@@ -244,6 +249,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
                        max_iter=max_iter, plan_modes=plan_modes)
         except FlexarmError:
             pre = None
+        finally:
+            _NESTED.reset(token)
         if pre is not None and pre.success:
             warm_start = pre
         else:
@@ -313,9 +320,37 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         out.iterations += pre.iterations
         out.build_time += pre.build_time
         out.solve_time += pre.solve_time
-    return PlanResult.build(model, pm, to_user, req, out, rigid, T_min, constrained, eq_g,
-                            verify=verify, baseline=baseline, weights=w,
-                            replay_hold=replay_hold, total_start=t_start)
+    result = PlanResult.build(model, pm, to_user, req, out, rigid, T_min, constrained, eq_g,
+                              verify=verify, baseline=baseline, weights=w,
+                              replay_hold=replay_hold, total_start=t_start)
+    result.shortest_found = None
+    if not result.success and not req.free_time and T_min is not None \
+            and "Infeasible" in result.status and not _NESTED.get():
+        _suggest_duration(result, model, req, torque_limit, torque_rate_limit, angle_limits,
+                          max_iter, plan_modes)
+    return result
+
+
+def _suggest_duration(result, model, req, torque_limit, torque_rate_limit, angle_limits,
+                      max_iter, plan_modes):
+    """After an infeasible fixed-duration solve, plan the same move with free time and name
+    its duration in the message (a local optimum: shorter plans may exist, none was found)."""
+    t0 = time.perf_counter()
+    token = _NESTED.set(True)   # no suggestion inside: its own fixed first step may fail
+    try:
+        free = plan(model, req.goal, req.start, free_time=True, torque_limit=torque_limit,
+                    torque_rate_limit=torque_rate_limit, angle_limits=angle_limits,
+                    intervals=req.intervals, degree=req.degree, scheme=req.scheme,
+                    verify=False, baseline=False, max_iter=max_iter, plan_modes=plan_modes)
+    except FlexarmError:
+        return
+    finally:
+        _NESTED.reset(token)
+    if free.success and free.duration > req.duration:
+        result.shortest_found = free.duration
+        result.message += (f"; with free time the shortest plan found on this grid takes "
+                           f"{free.duration:.4g} s (found in {time.perf_counter() - t0:.1f} s; "
+                           "a local optimum, so a slightly shorter plan may exist)")
 
 
 def _flexible_boundaries(pm, req, eq_s, eq_g, T):

@@ -53,6 +53,9 @@ class PlanResult:
         Interval boundaries and the torque there (exact description of the torque).
     rigid_min_time : float or None
         Minimum time of the rigid arm for the same torque limits (a bound, s).
+    shortest_found : float or None
+        After a fixed-duration solve reported infeasible: the duration of the free-time plan of
+        the same move on the same grid (s; a local optimum), else None.
     residual_vibration, rigid_residual_vibration : float or None
         Peak |tip deflection − static| over [T, T + hold] when the plan, and the rigid arm's
         plan, are replayed on the verification model (m).
@@ -222,6 +225,7 @@ class PlanResult:
                 "tracking_error_rad": f(self.tracking_error),
                 "final_tip_error_m": f(self.final_tip_error),
                 "rigid_min_time_s": f(self.rigid_min_time),
+                "shortest_found_s": f(getattr(self, "shortest_found", None)),
                 "objective": f(self.objective), "message": self.message,
                 "verification": (None if self.replay is None else
                                  getattr(self, "verification_note", "") or
