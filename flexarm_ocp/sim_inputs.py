@@ -70,18 +70,22 @@ def _torque_samples(torque, nu, hold):
             raise _err(f"torque = {c.tolist()} is not allowed: give one finite value per "
                        f"joint ({nu})")
         return np.zeros(1), c[None, :]
-    try:
-        times = np.asarray(torque[0], dtype=float).ravel()
-        vals = np.asarray(torque[1], dtype=float).reshape(times.size, -1)
-    except (TypeError, ValueError):
-        raise _err("torque = (times, values): values must have one row (of one value per "
-                   "joint) per time") from None
+    times, vals = _sample_table(torque, "torque = (times, values): values")
     vals = np.repeat(vals, nu, axis=1) if vals.shape[1] == 1 else vals
     if vals.shape[1] != nu or times.size == 0:
         raise _err(f"torque samples have {vals.shape[1]} values per time; the model has {nu} "
                    "joints")
     _check_samples(times, vals, "torque")
     return times, vals
+
+
+def _sample_table(pair, what):
+    """(times, values) as a float vector and a float table with one row per time."""
+    try:
+        times = np.asarray(pair[0], dtype=float).ravel()
+        return times, np.asarray(pair[1], dtype=float).reshape(times.size, -1)
+    except (TypeError, ValueError):
+        raise _err(f"{what} must have one row (of one value per joint) per time") from None
 
 
 def _check_samples(times, values, what):
@@ -148,12 +152,7 @@ def _motion_samples(samples, nu):
     """(numeric joint_motion(t) -> flat vector, CasADi callback) from (times, angles)."""
     if len(samples) != 2:
         raise _err("joint_motion samples must be (times, angles): angles one row per time")
-    try:
-        times = np.asarray(samples[0], dtype=float).ravel()
-        angles = np.asarray(samples[1], dtype=float).reshape(times.size, -1)
-    except (TypeError, ValueError):
-        raise _err("joint_motion = (times, angles): angles must have one row (of one value "
-                   "per joint) per time") from None
+    times, angles = _sample_table(samples, "joint_motion = (times, angles): angles")
     if angles.shape[1] != nu or times.size < 4:
         raise _err(f"joint_motion samples: need at least 4 times and {nu} angle(s) per time "
                    f"(got {times.size} times, {angles.shape[1]} per time)")

@@ -200,6 +200,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     t_start = time.perf_counter()
     req = validate(model, goal, start, duration, free_time, torque_limit, torque_rate_limit,
                    angle_limits, intervals, degree, scheme)
+    limits = dict(torque_limit=torque_limit, torque_rate_limit=torque_rate_limit,
+                  angle_limits=angle_limits)   # as given: nested plans validate them again
     if isinstance(replay_hold, bool) or not isinstance(replay_hold, (int, float)) \
             or not np.isfinite(replay_hold) or replay_hold <= 0:
         raise PlanInputError(f"replay_hold = {replay_hold!r} is not allowed: must be a finite "
@@ -240,17 +242,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         # lab-rig with a payload: ~400).  A fixed-duration plan at 2 T_min converges in ~10,
         # and the free-time problem warm-started from it in 35-60 (1.5 T_min: the fixed plan
         # itself took 251 iterations on the seed arm).
-        token = _NESTED.set(True)   # its failure is handled here, without a suggestion
-        try:
-            pre = plan(model, req.goal, req.start, duration=2.0 * T_min,
-                       torque_limit=torque_limit, torque_rate_limit=torque_rate_limit,
-                       angle_limits=angle_limits, intervals=intervals, degree=degree,
-                       scheme=scheme, verify=False, baseline=False, progress=progress,
-                       max_iter=max_iter, plan_modes=plan_modes)
-        except FlexarmError:
-            pre = None
-        finally:
-            _NESTED.reset(token)
+        pre = _nested_plan(model, req, limits, progress, max_iter, plan_modes,
+                           duration=2.0 * T_min)
         if pre is not None and pre.success:
             warm_start = pre
         else:
@@ -326,26 +319,31 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     result.shortest_found = None
     if not result.success and not req.free_time and T_min is not None \
             and "Infeasible" in result.status and not _NESTED.get():
-        _suggest_duration(result, model, req, torque_limit, torque_rate_limit, angle_limits,
-                          max_iter, plan_modes)
+        _suggest_duration(result, model, req, limits, max_iter, plan_modes)
     return result
 
 
-def _suggest_duration(result, model, req, torque_limit, torque_rate_limit, angle_limits,
-                      max_iter, plan_modes):
+def _nested_plan(model, req, limits, progress, max_iter, plan_modes, **kw):
+    """plan() of the same move on the same grid (no verification, no baseline, no duration
+    suggestion inside); None when it raises."""
+    token = _NESTED.set(True)
+    try:
+        return plan(model, req.goal, req.start, intervals=req.intervals, degree=req.degree,
+                    scheme=req.scheme, verify=False, baseline=False, progress=progress,
+                    max_iter=max_iter, plan_modes=plan_modes, **limits, **kw)
+    except FlexarmError:
+        return None
+    finally:
+        _NESTED.reset(token)
+
+
+def _suggest_duration(result, model, req, limits, max_iter, plan_modes):
     """After an infeasible fixed-duration solve, plan the same move with free time and name
     its duration in the message (a local optimum: shorter plans may exist, none was found)."""
     t0 = time.perf_counter()
-    token = _NESTED.set(True)   # no suggestion inside: its own fixed first step may fail
-    try:
-        free = plan(model, req.goal, req.start, free_time=True, torque_limit=torque_limit,
-                    torque_rate_limit=torque_rate_limit, angle_limits=angle_limits,
-                    intervals=req.intervals, degree=req.degree, scheme=req.scheme,
-                    verify=False, baseline=False, max_iter=max_iter, plan_modes=plan_modes)
-    except FlexarmError:
+    free = _nested_plan(model, req, limits, None, max_iter, plan_modes, free_time=True)
+    if free is None:
         return
-    finally:
-        _NESTED.reset(token)
     if free.success and free.duration > req.duration:
         result.shortest_found = free.duration
         result.message += (f"; with free time the shortest plan found on this grid takes "
