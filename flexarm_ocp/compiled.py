@@ -98,13 +98,15 @@ def _build(cc, source, lib):
                 os.unlink(tmp_lib)
 
 
-def compile_function(fn):
+def compile_function(fn, jacobian=True):
     """The same function, evaluated by compiled C code (with its Jacobian, for integrators).
 
     Parameters
     ----------
     fn : casadi.Function
         A function that CasADi can generate C code for (SX, or MX of such functions).
+    jacobian : bool, optional
+        Also compile its Jacobian (needed inside integrators; default True).
 
     Returns
     -------
@@ -123,7 +125,8 @@ def compile_function(fn):
     try:
         cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
         cg.add(fn)
-        cg.add(fn.jacobian())   # named jac_<name>: found by the external function
+        if jacobian:
+            cg.add(fn.jacobian())   # named jac_<name>: found by the external function
         source = cg.dump()
     except RuntimeError as exc:
         raise CompilerError(f"{fn.name()} cannot be generated as C (does it call Python?): "

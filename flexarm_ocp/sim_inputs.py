@@ -186,3 +186,30 @@ def _merge(grid, extra):
     order = np.argsort(np.concatenate([grid, extra]), kind="stable")
     mask = np.concatenate([np.ones(grid.size, bool), np.zeros(extra.size, bool)])[order]
     return np.concatenate([grid, extra])[order], mask
+
+
+def _blowup_check(model, max_deflection):
+    """check(X, times) -> (index, message) of the first non-finite sample or of the first with
+    a nodal deflection (nodal values basis·w of each link) beyond the limit; None if none."""
+    rows, lim, names = [], [], []
+    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
+        D = np.zeros((lm.basis.shape[0] // 2, model.nq))
+        D[:, s] = lm.basis[0::2]
+        rows.append(D)
+        lim += [link.length if max_deflection is None else max_deflection] * D.shape[0]
+        names += [f"w{i + 1}_{n}" for n in range(2, D.shape[0] + 2)]
+    D, lim = np.vstack(rows), np.array(lim)
+
+    def check(X, times):
+        with np.errstate(invalid="ignore", over="ignore"):  # a diverged state is expected here
+            w = np.abs(np.nan_to_num(X[:, :model.nq], nan=np.inf) @ D.T)
+        bad = ~np.all(np.isfinite(X), axis=1) | np.any(w > lim, axis=1)
+        if not bad.any():
+            return None
+        i = int(np.argmax(bad))
+        if not np.all(np.isfinite(X[i])):
+            return i, f"state became non-finite at t = {times[i]:.6g} s"
+        k = int(np.argmax(w[i] - lim))
+        return i, (f"state blew up at t = {times[i]:.6g} s: nodal deflection {names[k]} = "
+                   f"{w[i, k]:.3g} m exceeds {lim[k]:.3g} m")
+    return check

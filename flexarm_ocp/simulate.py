@@ -23,13 +23,13 @@ import numpy as np
 from .results import SimulationResult
 from .sim_inputs import (_checked, _err, _initial_state, _interval_torque, _merge,
                          _motion_function, _motion_samples, _positive, _torque_samples,
-                         _vector_fn)
+                         _vector_fn, _blowup_check)
 
 #: method name -> (CasADi plugin, extra options)
 METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
            "idas": ("idas", {}), "rosenbrock": ("rosenbrock", {}),
-           "rk4": ("erk", {"method": "rk4"})}
-_FIXED = ("rosenbrock", "rk4")
+           "rk4": ("erk", {"method": "rk4"}), "radau": ("radau", {})}
+_FIXED = ("rosenbrock", "rk4", "radau")
 _MAX_STEPS = 100000  # per output interval (CVODES/IDAS)
 
 
@@ -151,6 +151,15 @@ class _Runner:
             return cache[key]
         t0 = time.perf_counter()
         m, nu = self.model, self.model.n_joints
+        if self.method == "radau":
+            from .radau import simulate_march
+            F = simulate_march(m, kind, K, self.sub, self.limits, self.callback, self.compiled,
+                               cache if kind == "input" else self.__dict__)
+            self.compiled_used |= self.compiled
+            if kind == "input":
+                cache[key] = F
+            self.build_time += time.perf_counter() - t0
+            return F
         s, u = ca.MX.sym("s"), ca.MX.sym("u", 2 + 2 * nu)
         t = u[1] + u[0] * s  # t = c + h s
         if kind == "joint":
@@ -199,6 +208,8 @@ class _Runner:
         cb = self.callback
         if cb is not None:
             cb.bad_t = None
+        if self.method == "radau":
+            return self._call_radau(F, x0, U)
         try:
             X = np.array(F(x0=x0, u=U)["xf"]).T
         except RuntimeError as exc:
@@ -211,11 +222,28 @@ class _Runner:
         self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
         return X, None
 
+    def _call_radau(self, F, x0, U):
+        """One call of the Radau march; a single interval whose Newton iteration does not
+        converge is retried with 2, 4, … 64 times more steps (and factorizations)."""
+        from .radau import NEWTON_LIMIT, simulate_march
+        for k in range(7 if U.shape[1] == 1 else 1):
+            if k:
+                F = simulate_march(self.model, self._kind, 1, self.sub, self.limits,
+                                   self.callback, self.compiled, self.__dict__, 2 ** k)
+            out = F(x0=x0, u=U)
+            worst = float(np.max(np.nan_to_num(np.array(out["newton"]), nan=np.inf)))
+            self.steps += self.sub * 2 ** k * int(np.count_nonzero(U[0] > 0))
+            if worst <= NEWTON_LIMIT:
+                return np.array(out["xf"]).T, None
+        return None, ("the dynamics gave NaN or Inf" if not np.isfinite(worst) else
+                      f"the Newton iteration did not converge (relative increment {worst:.1e} "
+                      f"> {NEWTON_LIMIT:g}, also with 64 times smaller steps)")
+
     def march(self, kind, K, t, x0, tau0, slope, embed=None):
         """States at t[0], t[1], … (to the end or the last good sample) with the torque
         τ0 + σ t on each interval of the grid t."""
         N, nu, h = t.size - 1, self.model.n_joints, np.diff(t)
-        rows, k = [np.asarray(x0, float)], 0
+        rows, k, self._kind = [np.asarray(x0, float)], 0, kind
         F = self.integrator(kind, K)
         while k < N and self.failure is None:
             n = min(K, N - k)
@@ -244,34 +272,6 @@ class _Runner:
             rows.extend(X)
             k += n
         return np.array(rows)
-
-
-# ------------------------------------------------------------------- blow-up detection
-def _blowup_check(model, max_deflection):
-    """check(X, times) -> (index, message) of the first non-finite sample or of the first with
-    a nodal deflection (nodal values basis·w of each link) beyond the limit; None if none."""
-    rows, lim, names = [], [], []
-    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
-        D = np.zeros((lm.basis.shape[0] // 2, model.nq))
-        D[:, s] = lm.basis[0::2]
-        rows.append(D)
-        lim += [link.length if max_deflection is None else max_deflection] * D.shape[0]
-        names += [f"w{i + 1}_{n}" for n in range(2, D.shape[0] + 2)]
-    D, lim = np.vstack(rows), np.array(lim)
-
-    def check(X, times):
-        with np.errstate(invalid="ignore", over="ignore"):  # a diverged state is expected here
-            w = np.abs(np.nan_to_num(X[:, :model.nq], nan=np.inf) @ D.T)
-        bad = ~np.all(np.isfinite(X), axis=1) | np.any(w > lim, axis=1)
-        if not bad.any():
-            return None
-        i = int(np.argmax(bad))
-        if not np.all(np.isfinite(X[i])):
-            return i, f"state became non-finite at t = {times[i]:.6g} s"
-        k = int(np.argmax(w[i] - lim))
-        return i, (f"state blew up at t = {times[i]:.6g} s: nodal deflection {names[k]} = "
-                   f"{w[i, k]:.3g} m exceeds {lim[k]:.3g} m")
-    return check
 
 
 def _chunk(n):
@@ -318,13 +318,20 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         Output spacing (s), default ``max(1e-3, t_final/2000)``.  The grid has
         N = ceil(t_final/output_dt) equal intervals.  Torque sample times and control instants
         are integration breakpoints but are not reported.
-    method : {'cvodes', 'adams', 'idas', 'rosenbrock', 'rk4'}, optional
+    method : {'cvodes', 'adams', 'idas', 'rosenbrock', 'rk4', 'radau'}, optional
         Adaptive: 'cvodes' (default; variable-order BDF, stiff, exact Jacobian), 'adams'
         (CVODES Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the
         step) and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.  Fixed
         step ``step_size``: 'rosenbrock' (linearly implicit, L-stable, order 5) damps modes
         with ω·step ≫ 1 numerically and may fail on violent transients; 'rk4' (explicit) is
-        only for non-stiff models (ω_max·step < 2.8).
+        only for non-stiff models (ω_max·step < 2.8); 'radau' (:mod:`flexarm_ocp.radau`:
+        Radau IIA, order 5, L-stable, on the implicit equations; with ``compiled=True`` the
+        fastest method here, seed arm 8 elements 10 s at 1 ms: 0.2 s, tip within 3e-6 m).
+        The fixed-step methods resolve the modes their step resolves and damp the others;
+        where those carry much energy (the default start below: released from the static
+        equilibrium) that changes the motion, so check against an adaptive run.  'radau'
+        retries an interval whose Newton iteration does not converge with up to 64 times
+        smaller steps; it cannot call Python (no ``torque(t, x)``, no continuous controller).
     rtol, atol : float, optional
         Tolerances of the adaptive methods.
     control_period : float, optional
@@ -389,6 +396,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         step = min(1e-3, grid[1]) if step_size is None else _positive(step_size, "step_size")
         sub = max(1, math.ceil(grid[1] / step - 1e-9))  # fixed steps per output interval
     nu, nq = model.n_joints, model.nq
+    if method == "radau":
+        from .radau import check_allowed
+        check_allowed(model, torque, controller, control_period, joint_motion)
     limits = np.array([np.inf if k.torque_limit is None else k.torque_limit
                        for k in model.arm.links])
     sat = (lambda v: np.clip(v, -limits, limits)) if saturate else (lambda v: v)

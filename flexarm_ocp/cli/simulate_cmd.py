@@ -36,6 +36,9 @@ def add_parser(sub, arm_argument):
                    help="integrator (default cvodes, BDF)")
     p.add_argument("--rtol", type=positive_float("--rtol"), default=1e-8,
                    help="relative tolerance (default 1e-8)")
+    p.add_argument("--step-size", type=positive_float("--step-size"), metavar="S",
+                   help="step of the fixed-step methods radau, rosenbrock, rk4 "
+                        "(default min(1 ms, output step))")
     p.add_argument("--compiled", action="store_true",
                    help="evaluate the dynamics as C compiled with the system compiler (gcc/cc;"
                         " cached on disk): about 2x faster on long runs")
@@ -110,7 +113,7 @@ def run(args) -> int:
         motion, x0 = _joint_motion_csv(args.joint_motion_csv, model.n_joints), None
     res = simulate(model, args.t_final, x0=x0, torque=torque, hold=hold,
                    joint_motion=motion, output_dt=args.output_dt, method=args.method,
-                   rtol=args.rtol, compiled=args.compiled)
+                   rtol=args.rtol, compiled=args.compiled, step_size=args.step_size)
     res.to_csv(args.out)
     if args.plot and args.plot != "none":
         _figure(res, args.plot)
