@@ -2,13 +2,17 @@
 
 Case (issue: forward simulation): the seed arm ``paper`` with 8 elements, released from rest,
 horizontal and undeformed (x0 = 0, as in the paper), under gravity, undamped and unforced, for
-10 s at rtol 1e-8.  Target: under 0.5 s of wall time with the default integrator.
+10 s at rtol 1e-8.  Targets: under 0.5 s of wall time at no worse a tip accuracy than the
+issue's C++ comparison code reaches in about 2 s (Exudyn's generalized-α rows, measured by
+bench_exudyn.py and read from results/exudyn.json), and the default adaptive integrator at rtol
+1e-8 under 0.5 s (not met: see the README).  Rows include ``method='radau'`` (fixed step,
+compiled and not).
 
 Rows: fa.simulate with its default (CVODES BDF) and the other methods, and scipy's solve_ivp
 (BDF and Radau with the exact CasADi Jacobian, LSODA) on the same CasADi functions
 (``model.xdot`` and the Jacobian simulate uses).  Accuracy: relative energy drift and the largest
-error of the joint angle and of the tip deflection against a CVODES Adams reference at
-rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
+error of the joint angle, of the tip deflection and of the tip position (world frame, the
+physical measure) against a CVODES Adams reference at rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
 extrapolated linearly (marked ``extrapolated``).  One extra row runs the default integrator from
 simulate's default start (static equilibrium, joint released), which excites every mode; another
 is the default integrator with ``compiled=True`` (right-hand side and Jacobian as C compiled
@@ -22,8 +26,10 @@ highest mode's period.
 
 Run: ``python benchmarks/bench_simulate.py [--quick] [--cap S]`` (quick: 1 s of motion).
 """
+import json
 import sys
 import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -93,12 +99,32 @@ def mode_content(model, T=1.0):
 
 
 def accuracy(model, x, ref, n):
-    """Largest joint-angle error (rad) and tip-deflection error (m) over the first n samples."""
+    """Largest joint-angle error (rad), tip-deflection error (m) and tip-position error (m,
+    world frame) over the first n samples.  The first two are dominated by the highest FE mode
+    (the root slope θ and the deflection w move against each other, the tip hardly moves), so
+    the tip position is the physical measure."""
     if x is None:
-        return None, None
+        return None, None, None
     j, tip = model.joint_indices[0], model.nq - 2
+    pos = [np.array(model.tip.map(n)(X[:n].T)[0]).T for X in (x, ref)]
     return (float(np.max(np.abs(x[:n, j] - ref[:n, j]))),
-            float(np.max(np.abs(x[:n, tip] - ref[:n, tip]))))
+            float(np.max(np.abs(x[:n, tip] - ref[:n, tip]))),
+            float(np.max(np.linalg.norm(pos[0] - pos[1], axis=1))))
+
+
+def exudyn_rows():
+    """Exudyn's generalized-α rows from results/exudyn.json (bench_exudyn.py), if present."""
+    path = Path(__file__).parent / "results" / "exudyn.json"
+    if not path.exists():
+        return []
+    data = json.loads(path.read_text())
+    return [{"tool": f"Exudyn {data['exudyn_version']} (C++)",
+             "method": f"generalized-α ρ∞ 0.9, fixed {r['h'] * 1e3:g} ms", "wall_s": r["wall_s"],
+             "cpu_s": None, "steps": r["steps"], "energy_drift": None, "err_theta_rad": None,
+             "err_tip_m": None, "err_tip_xy_m": r["max_tip_err_m"], "finished": True,
+             "note": f"8 ANCF Cable2D, EA {r['EA']:g} N; error against its own h = "
+                     f"{data['reference_step']:g} s run (bench_exudyn.py, stored)"}
+            for r in data["rows"] if r["case"] == "GA default tol"]
 
 
 def main(quick=False, cap=60.0):
@@ -117,19 +143,25 @@ def main(quick=False, cap=60.0):
                                                       "step_size": 1e-3}),
             ("fa.simulate", "rosenbrock fixed 0.25 ms", {"method": "rosenbrock",
                                                          "step_size": 2.5e-4})]
+    runs.append(("fa.simulate", "radau fixed 1 ms (virtual machine)",
+                 {"method": "radau", "step_size": 1e-3}))
     if compiler() is not None:
         runs.append(("fa.simulate", "cvodes, compiled=True", {"method": "cvodes",
                                                               "compiled": True}))
+        for h in (5e-3, 2.5e-3, 1e-3, 5e-4):
+            runs.append(("fa.simulate", f"radau fixed {h * 1e3:g} ms, compiled=True",
+                         {"method": "radau", "step_size": h, "compiled": True}))
     for tool, label, kw in runs:
         kw = dict({"method": label.split()[0]} if not kw else kw)
         simulate(model, 0.01, x0=x0, **kw)  # build and cache the integrator once
         c0 = time.process_time()
         res = simulate(model, T, x0=x0, **kw)
         cpu = time.process_time() - c0
-        e_th, e_w = accuracy(model, res.x, ref.x, res.t.size)
+        e_th, e_w, e_xy = accuracy(model, res.x, ref.x, res.t.size)
         rows.append({"tool": tool, "method": label, "wall_s": res.wall_time, "cpu_s": cpu,
                      "steps": res.steps, "energy_drift": res.energy_drift(),
-                     "err_theta_rad": e_th, "err_tip_m": e_w, "finished": res.success,
+                     "err_theta_rad": e_th, "err_tip_m": e_w, "err_tip_xy_m": e_xy,
+                     "finished": res.success,
                      "note": "" if res.success else res.message})
         print(rows[-1])
     for method in ("BDF", "Radau", "LSODA"):
@@ -141,30 +173,46 @@ def main(quick=False, cap=60.0):
             E = np.array(model.energies.map(grid.size)(out["x"].T)).reshape(3, -1)
             tot = E.sum(axis=0)
             drift = float(np.max(np.abs(tot - tot[0])) / max(E[0].max(), abs(tot[0])))
-        e_th, e_w = accuracy(model, out["x"], ref.x, grid.size)
+        e_th, e_w, e_xy = accuracy(model, out["x"], ref.x, grid.size)
         rows.append({"tool": "scipy solve_ivp", "method": method + (
             " + CasADi Jacobian" if method != "LSODA" else ""), "wall_s": out["wall"],
             "cpu_s": cpu, "steps": None, "energy_drift": drift, "err_theta_rad": e_th,
-            "err_tip_m": e_w, "finished": out["finished"], "note": out["note"]})
+            "err_tip_m": e_w, "err_tip_xy_m": e_xy, "finished": out["finished"],
+            "note": out["note"]})
         print(rows[-1])
     c0 = time.process_time()
     res = simulate(model, T)  # default start: static equilibrium, joint released
     rows.append({"tool": "fa.simulate", "method": "cvodes, x0 = default equilibrium",
                  "wall_s": res.wall_time, "cpu_s": time.process_time() - c0,
                  "steps": res.steps, "energy_drift": res.energy_drift(), "err_theta_rad": None,
-                 "err_tip_m": None, "finished": res.success, "note": "every FE mode excited"})
+                 "err_tip_m": None, "err_tip_xy_m": None, "finished": res.success,
+                 "note": "every FE mode excited"})
+    rows.extend(exudyn_rows())
     print(rows[-1])
     report("simulate_modes", mode_content(model), ["mode", "frequency_hz", "oscillation",
                                                     "tip_oscillation_m",
                                                     "tip_rate_oscillation_m_s"], [])
     default = rows[0]
-    target = {"what": f"paper arm, 8 elements, {T:g} s under gravity, rtol 1e-8, default "
-                      "integrator (wall time)", "target": "< 0.5 s",
-              "measured": f"{default['wall_s']:.2f} s ({default['steps']} steps)",
-              "met": bool(default["wall_s"] < 0.5 and T == 10.0)}
+    exu = [r for r in rows if r["tool"].startswith("Exudyn")]
+    bar = min((r for r in exu if r["wall_s"] <= 2.5), key=lambda r: r["err_tip_xy_m"],
+              default=None)
+    fast = next((r for r in rows if r["method"] == "radau fixed 1 ms, compiled=True"), None)
+    targets = [{"what": f"paper arm, 8 elements, {T:g} s under gravity: the accuracy the C++ code "
+                        "reaches in about 2 s" + (f" (Exudyn {bar['method']}: {bar['wall_s']:.1f}"
+                                                   f" s, tip {bar['err_tip_xy_m']:.1e} m)"
+                                                   if bar else " (results/exudyn.json absent)"),
+                "target": "< 0.5 s, tip error no larger",
+                "measured": (f"radau 1 ms compiled: {fast['wall_s']:.2f} s, tip "
+                             f"{fast['err_tip_xy_m']:.1e} m" if fast else "no C compiler"),
+                "met": bool(fast and bar and T == 10.0 and fast["wall_s"] < 0.5
+                            and fast["err_tip_xy_m"] <= bar["err_tip_xy_m"])},
+               {"what": f"same, adaptive error control at rtol 1e-8 (default CVODES: tip "
+                        f"{default['err_tip_xy_m']:.1e} m)", "target": "< 0.5 s",
+                "measured": f"{default['wall_s']:.2f} s ({default['steps']} steps)",
+                "met": bool(default["wall_s"] < 0.5 and T == 10.0)}]
     return report("simulate", rows, ["tool", "method", "wall_s", "cpu_s", "steps",
-                                     "energy_drift", "err_theta_rad", "err_tip_m", "finished",
-                                     "note"], [target])
+                                     "energy_drift", "err_theta_rad", "err_tip_m",
+                                     "err_tip_xy_m", "finished", "note"], targets)
 
 
 if __name__ == "__main__":
