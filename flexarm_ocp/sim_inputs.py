@@ -1,5 +1,6 @@
 """Input parsing of :func:`flexarm_ocp.simulate.simulate`: initial state, torque samples and
-their hold, prescribed joint motion (callable or spline samples), with one-line errors."""
+their hold, prescribed joint motion (callable or spline samples), with one-line errors; Python
+callables inside CasADi graphs; the blow-up check of simulated states."""
 from __future__ import annotations
 
 import math
@@ -213,3 +214,39 @@ def _blowup_check(model, max_deflection):
         return i, (f"state blew up at t = {times[i]:.6g} s: nodal deflection {names[k]} = "
                    f"{w[i, k]:.3g} m exceeds {lim[k]:.3g} m")
     return check
+
+
+class _PyFunction(ca.Callback):
+    """A Python callable (t) or (t, x) -> flat vector inside a CasADi graph (derivatives by
+    forward differences).  After a NaN or an exception every later call returns NaN, so that
+    the integrator stops at once instead of retrying smaller steps; the exception is kept."""
+
+    def __init__(self, label, fn, n_x, n_out):
+        ca.Callback.__init__(self)
+        self._fn, self._nx, self._nout = fn, n_x, n_out
+        self.label, self.error, self.bad_t = label, None, None
+        self.construct("user_" + label.split("(")[0], {"enable_fd": True, "fd_method": "forward"})
+
+    def get_n_in(self):
+        return 2 if self._nx else 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(1 if i == 0 else self._nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self._nout, 1)
+
+    def eval(self, arg):
+        if self.bad_t is None:
+            t = float(arg[0])
+            try:
+                out = self._fn(t, *((np.array(arg[1]).ravel(),) if self._nx else ()))
+                if np.all(np.isfinite(out)):
+                    return [ca.DM(out)]
+            except Exception as exc:
+                self.error = exc
+            self.bad_t = t
+        return [ca.DM.nan(self._nout, 1)]

@@ -23,7 +23,7 @@ import numpy as np
 from .results import SimulationResult
 from .sim_inputs import (_checked, _err, _initial_state, _interval_torque, _merge,
                          _motion_function, _motion_samples, _positive, _torque_samples,
-                         _vector_fn, _blowup_check)
+                         _vector_fn, _blowup_check, _PyFunction)
 
 #: method name -> (CasADi plugin, extra options)
 METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
@@ -82,42 +82,6 @@ def _driven_acceleration(model):
     return c["acc_driven"]
 
 
-class _PyFunction(ca.Callback):
-    """A Python callable (t) or (t, x) -> flat vector inside a CasADi graph (derivatives by
-    forward differences).  After a NaN or an exception every later call returns NaN, so that
-    the integrator stops at once instead of retrying smaller steps; the exception is kept."""
-
-    def __init__(self, label, fn, n_x, n_out):
-        ca.Callback.__init__(self)
-        self._fn, self._nx, self._nout = fn, n_x, n_out
-        self.label, self.error, self.bad_t = label, None, None
-        self.construct("user_" + label.split("(")[0], {"enable_fd": True, "fd_method": "forward"})
-
-    def get_n_in(self):
-        return 2 if self._nx else 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(1 if i == 0 else self._nx, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self._nout, 1)
-
-    def eval(self, arg):
-        if self.bad_t is None:
-            t = float(arg[0])
-            try:
-                out = self._fn(t, *((np.array(arg[1]).ravel(),) if self._nx else ()))
-                if np.all(np.isfinite(out)):
-                    return [ca.DM(out)]
-            except Exception as exc:
-                self.error = exc
-            self.bad_t = t
-        return [ca.DM.nan(self._nout, 1)]
-
-
 def _reason(text):
     """One readable line from a CasADi/SUNDIALS error message."""
     for code, msg in (("TOO_MUCH_WORK", f"more than {_MAX_STEPS} steps in one output interval"),
@@ -152,10 +116,7 @@ class _Runner:
         t0 = time.perf_counter()
         m, nu = self.model, self.model.n_joints
         if self.method == "radau":
-            from .radau import simulate_march
-            F = simulate_march(m, kind, K, self.sub, self.limits, self.callback, self.compiled,
-                               cache if kind == "input" else self.__dict__)
-            self.compiled_used |= self.compiled
+            F = self._radau_march(kind, K)
             if kind == "input":
                 cache[key] = F
             self.build_time += time.perf_counter() - t0
@@ -222,14 +183,21 @@ class _Runner:
         self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
         return X, None
 
+    def _radau_march(self, kind, K, groups=1):
+        """The Radau march (pieces cached per model for prescribed torques, per run else)."""
+        from .radau import simulate_march
+        self.compiled_used |= self.compiled
+        return simulate_march(self.model, kind, K, self.sub, self.limits, self.callback,
+                              self.compiled, _cache(self.model) if kind == "input"
+                              else self.__dict__, groups)
+
     def _call_radau(self, F, x0, U):
         """One call of the Radau march; a single interval whose Newton iteration does not
         converge is retried with 2, 4, … 64 times more steps (and factorizations)."""
-        from .radau import NEWTON_LIMIT, simulate_march
+        from .radau import NEWTON_LIMIT
         for k in range(7 if U.shape[1] == 1 else 1):
             if k:
-                F = simulate_march(self.model, self._kind, 1, self.sub, self.limits,
-                                   self.callback, self.compiled, self.__dict__, 2 ** k)
+                F = self._radau_march(self._kind, 1, 2 ** k)
             out = F(x0=x0, u=U)
             worst = float(np.max(np.nan_to_num(np.array(out["newton"]), nan=np.inf)))
             self.steps += self.sub * 2 ** k * int(np.count_nonzero(U[0] > 0))
