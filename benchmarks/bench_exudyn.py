@@ -19,10 +19,10 @@ Usage:
     python benchmarks/bench_exudyn.py --quick  # smaller reference (h=2e-5) for a fast check
 Runs are strictly sequential (one Exudyn solve at a time, single thread).
 """
-import sys, os, json, time, argparse
+import os, json, time, argparse
 import numpy as np
 import exudyn as exu
-from exudyn.itemInterface import (ObjectANCFCable2D, NodePoint2DSlope1, SensorNode)
+from exudyn.itemInterface import (ObjectANCFCable2D, SensorNode)
 from exudyn.beams import GenerateBeamElementsAlongLine
 
 HERE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'results')

@@ -12,8 +12,8 @@ import time
 import numpy as np
 
 import flexarm_ocp as fa
-from flexarm_ocp.design import lqr
-from flexarm_ocp.linear import equilibrium, jacobians, linearize
+from flexarm_ocp.control.design import lqr
+from flexarm_ocp.control.linearization import equilibrium, jacobians, linearize
 from _common import best_time, report
 
 

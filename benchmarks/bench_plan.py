@@ -7,7 +7,7 @@ Run: ``python benchmarks/bench_plan.py``.
 import numpy as np
 
 import flexarm_ocp as fa
-from flexarm_ocp.plan import plan, rigid_minimum_time
+from flexarm_ocp.planning import plan, rigid_minimum_time
 from _common import report
 
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 import flexarm_ocp as fa
-from flexarm_ocp.plan import plan, rigid_minimum_time
+from flexarm_ocp.planning import plan, rigid_minimum_time
 from _common import report
 
 

@@ -36,9 +36,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import flexarm_ocp as fa
-from flexarm_ocp.compiled import compiler
-from flexarm_ocp.fastcall import FastFunction
-from flexarm_ocp.simulate import _forward_acceleration, simulate
+from flexarm_ocp.numerics.compiling import compiler
+from flexarm_ocp.numerics.fastcall import FastFunction
+from flexarm_ocp.simulation.driver import _forward_acceleration, simulate
 from _common import report
 
 

@@ -9,7 +9,7 @@ import time
 import numpy as np
 
 import flexarm_ocp as fa
-from flexarm_ocp.compiled import compiler
+from flexarm_ocp.numerics.compiling import compiler
 from _common import best_time, report
 
 

@@ -8,20 +8,21 @@ Data flows one way: arm description → model → (simulate | linearize | plan) 
 >>> model = fa.FlexibleArmModel(arm)                 # doctest: +SKIP
 >>> model.natural_frequencies(clamped=True)          # doctest: +SKIP
 """
-from .arm import Arm, Link, Payload, load_arm
-from .errors import ArmConfigError, FlexarmError, ModelInputError
-from .model import FlexibleArmModel
-from .modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
-from . import profiles
-from .presets import PRESET_DESCRIPTIONS, preset_names
-from .results import SimulationResult, read_trajectory_csv, write_trajectory_csv
-from .simulate import METHODS, simulate
-from .linear import OUTPUTS, equilibrium, linearize
-from .design import LQGResult, LQRResult, lqg, lqr, pd_controller
-from .controllers import (IncrementalFeedbackController, SampledLQGController,
+from .model.arm import Arm, Link, Payload
+from .model.presets import load_arm
+from .core.errors import ArmConfigError, FlexarmError, ModelInputError
+from .model.lagrangian import FlexibleArmModel
+from .model.modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
+from .simulation import profiles
+from .model.presets import PRESET_DESCRIPTIONS, preset_names
+from .simulation.results import SimulationResult, read_trajectory_csv, write_trajectory_csv
+from .simulation.driver import METHODS, simulate
+from .control.linearization import OUTPUTS, equilibrium, linearize
+from .control.design import LQGResult, LQRResult, lqg, lqr, pd_controller
+from .control.controllers import (IncrementalFeedbackController, SampledLQGController,
                           StateFeedbackController, step_metrics)
-from .plan import PlanInputError, PlanResult, plan, rigid_minimum_time
-from .tracking import PlanTracker, plan_tracker, state_map
+from .planning import PlanInputError, PlanResult, plan, rigid_minimum_time
+from .control.tracking import PlanTracker, plan_tracker, state_map
 
 __version__ = "0.1.0"
 

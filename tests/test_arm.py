@@ -5,7 +5,7 @@ import json
 import pytest
 
 from flexarm_ocp import Arm, ArmConfigError, FlexarmError, Link, Payload, load_arm
-from flexarm_ocp.presets import PRESET_DESCRIPTIONS, PRESETS, get_preset, preset_names
+from flexarm_ocp.model.presets import PRESET_DESCRIPTIONS, PRESETS, get_preset, preset_names
 
 NAMES = ["paper", "two-link", "lab-rig"]
 

@@ -3,10 +3,10 @@ machine, a disk cache, and a clear error without a C compiler."""
 import numpy as np
 import pytest
 
-import flexarm_ocp.compiled as compiled
+import flexarm_ocp.numerics.compiling as compiled
 from flexarm_ocp.cli import main
-from flexarm_ocp.model import FlexibleArmModel
-from flexarm_ocp.simulate import simulate
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
+from flexarm_ocp.simulation.driver import simulate
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
 

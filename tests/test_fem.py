@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from flexarm_ocp import fem
+from flexarm_ocp.model import fem
 
 
 @pytest.mark.parametrize("l", [0.25, 1.0, 1.7])

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from flexarm_ocp import Arm, Link
-from flexarm_ocp.errors import ModelInputError
-from flexarm_ocp.design import lqg, lqr, pd_controller, step_metrics
-from flexarm_ocp.linear import equilibrium, jacobians, linearize, rigid_joint_inertia
-from flexarm_ocp.model import FlexibleArmModel
-from flexarm_ocp.simulate import simulate
+from flexarm_ocp.core.errors import ModelInputError
+from flexarm_ocp.control.design import lqg, lqr, pd_controller, step_metrics
+from flexarm_ocp.control.linearization import equilibrium, jacobians, linearize, rigid_joint_inertia
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
+from flexarm_ocp.simulation.driver import simulate
 
 SIM = {"rtol": 1e-6, "atol": 1e-9, "output_dt": 2e-3}
 OFFSET = np.deg2rad(10.0)

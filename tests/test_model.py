@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from flexarm_ocp import Arm, Link, Payload
-from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
 from helpers import integrate as _integrate
 from references import paper_energies, rigid_two_link_accel
@@ -157,7 +157,7 @@ def test_fast_function_matrix_arguments_are_column_major():
     """FastFunction passes matrix arguments in CasADi's column-major order (a mapped residual
     over several stages takes one column per stage)."""
     import casadi as ca
-    from flexarm_ocp.fastcall import FastFunction
+    from flexarm_ocp.numerics.fastcall import FastFunction
     X = ca.SX.sym("X", 3, 2)
     f = ca.Function("f", [X], [X * ca.DM([[1, 10], [100, 1000], [1e4, 1e5]])])
     v = np.arange(6.0).reshape(3, 2)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from flexarm_ocp import Arm, Link, Payload
-from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
 from references import (CLAMPED_FREE_BETA_L, beam_omega, hub_inertia_beta_l,
                         tip_mass_beta_l)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import flexarm_ocp as fa
-from flexarm_ocp.plan import PlanInputError, plan, rigid_minimum_time
+from flexarm_ocp.planning import PlanInputError, plan, rigid_minimum_time
 
 
 @pytest.mark.parametrize("elements", [1, 2, 4, 8])

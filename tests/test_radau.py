@@ -1,15 +1,16 @@
-"""simulate(method='radau'): the fixed-step Radau IIA integrator of flexarm_ocp.radau.
+"""simulate(method='radau'): the fixed-step Radau IIA integrator of flexarm_ocp.simulation.radau.
 
 References: a tight CVODES Adams run of the same model (the exact solution to ~1e-10), the
 method's order 5 on a smooth problem, and numpy's dense solvers for the symbolic LU."""
 import numpy as np
 import pytest
 
-import flexarm_ocp.compiled as compiled
-from flexarm_ocp import radau
-from flexarm_ocp.errors import ModelInputError
-from flexarm_ocp.model import FlexibleArmModel
-from flexarm_ocp.simulate import simulate
+import flexarm_ocp.numerics.compiling as compiled
+from flexarm_ocp.numerics import factorization
+from flexarm_ocp.simulation import radau
+from flexarm_ocp.core.errors import ModelInputError
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
+from flexarm_ocp.simulation.driver import simulate
 
 needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
 
@@ -30,9 +31,9 @@ def test_symbolic_lu_solves_like_numpy():
     P = B @ B.T + n * np.eye(n)            # SPD-dominated, as M/h + hK
     S = rng.normal(size=(n, n))
     b = rng.normal(size=2 * n)
-    f, s = radau.lu_functions(n, "t1")
+    f, s = factorization.lu_functions(n, "t1")
     assert np.allclose(np.array(s(f(P), b[:n])).ravel(), np.linalg.solve(P, b[:n]), atol=1e-12)
-    f, s = radau.complex_lu_functions(n, "t2")
+    f, s = factorization.complex_lu_functions(n, "t2")
     x = np.array(s(*f(P, S), b)).ravel()
     z = np.linalg.solve(P + 1j * S, b[:n] + 1j * b[n:])
     assert np.allclose(x, np.r_[z.real, z.imag], atol=1e-12)

@@ -5,8 +5,8 @@ import pytest
 
 import flexarm_ocp as fa
 from flexarm_ocp import Arm, Link, Payload
-from flexarm_ocp.errors import ModelInputError
-from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp.core.errors import ModelInputError
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
 from helpers import integrate, relative_energy_drift
 

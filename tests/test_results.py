@@ -4,11 +4,11 @@ import os
 import numpy as np
 import pytest
 
-from flexarm_ocp import results as results_mod
-from flexarm_ocp.errors import ModelInputError
-from flexarm_ocp.model import FlexibleArmModel
-from flexarm_ocp.results import SimulationResult, write_trajectory_csv
-from flexarm_ocp.simulate import simulate
+from flexarm_ocp.simulation import results as results_mod
+from flexarm_ocp.core.errors import ModelInputError
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
+from flexarm_ocp.simulation.results import SimulationResult, write_trajectory_csv
+from flexarm_ocp.simulation.driver import simulate
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def two():
 
 
 def test_columns_follow_the_documented_layout(one, two, tmp_path):
-    (m1, r1), (m2, r2) = one, two
+    (_, r1), (m2, r2) = one, two
     r1.to_csv(tmp_path / "a.csv")
     r2.to_csv(tmp_path / "b.csv")
     head1 = (tmp_path / "a.csv").read_text().splitlines()[0]

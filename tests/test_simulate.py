@@ -4,11 +4,11 @@ import control
 import numpy as np
 import pytest
 
-from flexarm_ocp.arm import Arm, Link, load_arm
-from flexarm_ocp.errors import ModelInputError
-from flexarm_ocp.model import FlexibleArmModel
-from flexarm_ocp import profiles
-from flexarm_ocp.simulate import simulate
+from flexarm_ocp.model import Arm, Link, load_arm
+from flexarm_ocp.core.errors import ModelInputError
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
+from flexarm_ocp.simulation import profiles
+from flexarm_ocp.simulation.driver import simulate
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import pytest
 from scipy.integrate import quad, simpson
 
 from flexarm_ocp import Arm, Link, Payload
-from flexarm_ocp.model import FlexibleArmModel
+from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
 from helpers import integrate, relative_energy_drift
 from references import CLAMPED_FREE_BETA_L
@@ -192,7 +192,7 @@ def test_energy_conserved_with_exact_foreshortening():
 
 
 def test_bad_stiffening_value():
-    from flexarm_ocp.errors import ModelInputError
+    from flexarm_ocp.core.errors import ModelInputError
     with pytest.raises(ModelInputError) as info:
         FlexibleArmModel("paper", geometric_stiffening="yes")
     assert "'exact'" in str(info.value)
@@ -201,7 +201,7 @@ def test_bad_stiffening_value():
 def test_indefinite_second_order_mass_gives_a_clear_error():
     """The paper arm (no hub inertia) under gravity with second-order stiffening: the modal
     analysis at the sagged equilibrium says what to do instead of failing inside LAPACK."""
-    from flexarm_ocp.errors import ModelInputError
+    from flexarm_ocp.core.errors import ModelInputError
     m = FlexibleArmModel("paper", geometric_stiffening=True)
     with pytest.raises(ModelInputError) as info:
         m.natural_frequencies()

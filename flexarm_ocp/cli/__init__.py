@@ -10,9 +10,12 @@ import argparse
 import os
 import sys
 
-from ..errors import FlexarmError
-from . import modes_cmd, presets_cmd
-from . import lqr_cmd, plan_cmd, simulate_cmd
+from ..core.errors import FlexarmError
+from . import modes_cmd
+from . import presets_cmd
+from . import lqr_cmd
+from . import plan_cmd
+from . import simulate_cmd
 
 
 class _Parser(argparse.ArgumentParser):

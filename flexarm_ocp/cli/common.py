@@ -7,7 +7,7 @@ import math
 import os
 import sys
 
-from ..errors import FlexarmError
+from ..core.errors import FlexarmError
 
 
 class UsageError(FlexarmError, argparse.ArgumentTypeError):
@@ -140,7 +140,7 @@ def build_model(args):
     -------
     (Arm, FlexibleArmModel)
     """
-    from ..arm import load_arm
-    from ..model import FlexibleArmModel
+    from ..model.presets import load_arm
+    from ..model.lagrangian import FlexibleArmModel
     arm = load_arm(args.arm, elements=args.elements)
     return arm, FlexibleArmModel(arm, geometric_stiffening=args.stiffening, modes=args.modes)

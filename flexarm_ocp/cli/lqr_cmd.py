@@ -78,7 +78,7 @@ def add_parser(sub, arm_argument):
 
 
 def _q_matrix(model, eq, args):
-    from ..design import bryson_weights, default_tolerances
+    from ..control.design import bryson_weights, default_tolerances
     d = default_tolerances(model, args.tip_tolerance)
     at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
     if args.angle_tolerance is not None and at <= 0:
@@ -111,8 +111,8 @@ def _settling(metrics):
 
 def run(args) -> int:
     """Design the regulator, print gain and poles, optionally simulate."""
-    from ..design import lqr, pd_controller, step_metrics
-    from ..linear import equilibrium, pole_table
+    from ..control.design import lqr, pd_controller, step_metrics
+    from ..control.linearization import equilibrium, pole_table
     arm, model = build_model(args)
     eq = equilibrium(model, args.at)
     Q, R = _q_matrix(model, eq, args)
@@ -132,7 +132,7 @@ def run(args) -> int:
            "damping_ratio": [float(z) for z in zeta]}
     ok = True
     if args.simulate is not None:
-        from ..simulate import simulate
+        from ..simulation.driver import simulate
         x0 = equilibrium(model, eq.angles + args.offset).x
         pd = pd_controller(model, eq)
         runs = {}

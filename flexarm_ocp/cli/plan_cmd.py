@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-from ..plan import plan
+from ..planning import plan
 from .common import (add_model_options, build_model, check_output_path, parse_angles,
                      positive_float, positive_int, print_json)
 

@@ -1,5 +1,5 @@
 """``flexarm presets``: list the built-in arms."""
-from ..presets import PRESET_DESCRIPTIONS, get_preset, preset_names
+from ..model.presets import PRESET_DESCRIPTIONS, get_preset, preset_names
 from .common import print_json
 
 

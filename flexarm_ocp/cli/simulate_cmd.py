@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..results import atomic_path
-from ..simulate import METHODS, simulate
+from ..io.files import atomic_path
+from ..simulation.driver import METHODS, simulate
 from .common import (UsageError, add_model_options, build_model, check_output_path,
                      parse_angles, positive_float, print_json)
 
@@ -135,7 +135,7 @@ def run(args) -> int:
 def _figure(res, path):
     """History and deflected shapes side by side, like the paper's figures."""
     from matplotlib.figure import Figure
-    from ..plots import plot_result, plot_shapes
+    from ..simulation.plots import plot_result, plot_shapes
     fig_a = plot_result(res)
     fig_b = plot_shapes(res)
     fig = Figure(figsize=(14, 6))

@@ -1,0 +1,1 @@
+"""The shared vocabulary of the toolkit: its exceptions and its input validation."""

@@ -1,0 +1,153 @@
+"""Initial guess and scaling of the flexible plan: the rigid plan plus its quasi-static deflection."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.modes import _hessians
+from .collocation import Scales
+from .systems import quasi_static_fill
+
+
+def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
+    """Physical initial guess on the flexible collocation grid.
+
+    Parameters
+    ----------
+    pm : FlexibleArmModel
+        Planning model (modal coordinates).
+    rigid : Outcome
+        Rigid-arm plan on the same grid (N, d).
+    req : Request
+        The request.
+    T : float
+        Duration of the guess.
+    warm_start : PlanResult, optional
+        An earlier plan; when given its trajectory, mapped onto [0, T], is the guess: its own
+        variables when it was solved on this grid in these coordinates, else its collocation
+        polynomials resampled onto this grid.
+    to_user : ndarray (nq_user, nq), optional
+        Planning → user coordinates of ``pm``; needed when the warm start was planned with
+        other planning coordinates (another mode count): its states are carried over through
+        the user coordinates (least squares onto this basis).
+
+    Returns
+    -------
+    guess : dict
+        ``T, X, Xc, A, U`` (physical, planning coordinates).
+    info : dict
+        ``tip_ref``: size of the guess's tip deflection (for the tip objective).
+    """
+    N, d, n, nq = req.intervals, req.degree, pm.n_joints, pm.nq
+    h = T / N
+    tb = np.arange(N + 1) * h
+    from .collocation import collocation_matrices
+    c = collocation_matrices(d, req.scheme)[0]
+    tc = tb[:-1, None] + h * c[None, 1:]
+    if warm_start is not None and _same_grid(warm_start, req, nq, to_user):
+        # the same grid and coordinates: take the solution's own variables (its accelerations
+        # solve the dynamics; differentiated polynomials would not), mapped in time:
+        # q(t) = q_w(s t) with s = T_w/T, so rates and the torque rate scale by s, accelerations
+        # by s²
+        sol, sc = warm_start._outcome.sol, warm_start.duration / T
+        X, Xc = sol["X"].copy(), sol["Xc"].copy()
+        for Y in (X, Xc):
+            Y[..., nq:2 * nq] *= sc
+        guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] * sc**2, U=sol["U"] * sc)
+        return guess, {"tip_ref": _tip_size(pm, X)}
+    if warm_start is not None:
+        Tw = warm_start.duration
+        sc = Tw / T
+        Xb, _ = warm_start._plan_state(tb * sc)
+        Xcc, Ac = warm_start._plan_state(tc.ravel() * sc)
+        nw = warm_start._pm.nq
+        if nw != nq or (to_user is not None and not np.array_equal(warm_start._to_user,
+                                                                    to_user)):
+            P = np.linalg.pinv(to_user) @ warm_start._to_user   # warm planning → this one
+            Xb, Xcc = (np.hstack([X[:, :nw] @ P.T, X[:, nw:2 * nw] @ P.T, X[:, 2 * nw:]])
+                       for X in (Xb, Xcc))
+            Ac = Ac @ P.T
+        Xb[:, nq:2 * nq] *= sc   # q(t) = q_w(s t): rates scale by s, accelerations by s²
+        Xcc[:, nq:2 * nq] *= sc
+        Ac = Ac * sc**2
+        U = np.diff(Xb[:, 2 * nq:], axis=0) / h
+        guess = dict(T=T, X=Xb, Xc=Xcc.reshape(N, d, -1), A=Ac.reshape(N, d, nq), U=U)
+        return guess, {"tip_ref": _tip_size(pm, Xb)}
+    R = rigid.sol
+    th_b, dth_b = R["X"][:, :n], R["X"][:, n:2 * n]
+    th_c, dth_c = R["Xc"][:, :, :n].reshape(-1, n), R["Xc"][:, :, n:2 * n].reshape(-1, n)
+    ath_c = R["A"].reshape(-1, n)
+    # boundary accelerations: the interval's last point (exact for Radau's end points); at
+    # t = 0 the arm starts at rest under its holding torque, so θ̈(0) = 0
+    ath_b = np.vstack([np.zeros(n), R["A"][:, -1]])
+    t_all = np.concatenate([tb, tc.ravel()])
+    # Radau's last point of an interval is the next boundary: work on the distinct times
+    t_u, first, back = np.unique(np.round(t_all, 12), return_index=True, return_inverse=True)
+    th = np.vstack([th_b, th_c])[first]
+    dth = np.vstack([dth_b, dth_c])[first]
+    ath = np.vstack([ath_b, ath_c])[first]
+    q, dq, a, _ = (v[back] for v in quasi_static_fill(pm, th, dth, ath, t_u))
+    # torques: the rigid plan's (smooth, and exactly the holding torque at t = 0); the
+    # inverse dynamics of the quasi-static guess would carry the noise of differentiating
+    # the elastic coordinates twice
+    tau = np.vstack([R["X"][:, 2 * n:], R["Xc"][:, :, 2 * n:].reshape(-1, n)])
+    nb = N + 1
+    X = np.hstack([q[:nb], dq[:nb], tau[:nb]])
+    Xc = np.hstack([q[nb:], dq[nb:], tau[nb:]]).reshape(N, d, -1)
+    A = a[nb:].reshape(N, d, nq)
+    lim = req.torque_limit
+    X[:, 2 * nq:] = np.clip(X[:, 2 * nq:], -lim, lim)
+    Xc[:, :, 2 * nq:] = np.clip(Xc[:, :, 2 * nq:], -lim, lim)
+    U = np.diff(X[:, 2 * nq:], axis=0) / h
+    return dict(T=T, X=X, Xc=Xc, A=A, U=U), {"tip_ref": _tip_size(pm, q[:nb])}
+
+
+def flexible_scales(pm, guess, req, T, eq_start):
+    """Natural sizes of every variable and residual row, from the guess and the arm itself.
+
+    Joint angles scale with the move, elastic (modal) coordinates with their quasi-static
+    amplitude along the guess (floored at 1e-3 of the largest), rates and accelerations with
+    the move's time scale, torques with the torque limits, and each residual row with
+    Σ_j |M_ij| a_j + Σ_j |K_ij| q_j (+ the torque scale on joint rows) at the start.
+    """
+    nq, n = pm.nq, pm.n_joints
+    j = pm.joint_indices
+    el = pm.elastic_indices
+    X, Xc, A = guess["X"], guess["Xc"], guess["A"]
+    allq = np.vstack([X[:, :nq], Xc[:, :, :nq].reshape(-1, nq), eq_start.q[None]])
+    alldq = np.vstack([X[:, nq:2 * nq], Xc[:, :, nq:2 * nq].reshape(-1, nq)])
+    alla = A.reshape(-1, nq)
+    dth = np.abs(req.goal - req.start)
+    w = 2 * np.pi / T
+    qs = np.max(np.abs(allq), axis=0)
+    qs[j] = np.maximum(dth, 0.05)
+    big = np.max(qs[el]) if el.size else 1.0
+    qs[el] = np.maximum(qs[el], 1e-3 * big) + 1e-12
+    dqs = np.maximum(np.max(np.abs(alldq), axis=0), qs * w)
+    dqs[j] = np.maximum(2 * dth / T, 0.05)
+    acs = np.maximum(np.max(np.abs(alla), axis=0), qs * w**2)
+    acs[j] = np.maximum(6 * dth / T**2, 0.05)
+    taus = np.max(np.abs(np.vstack([X[:, 2 * nq:], Xc[:, :, 2 * nq:].reshape(-1, n)])), axis=0)
+    lim = req.torque_limit
+    taus = np.where(np.isfinite(lim), lim, np.maximum(taus, 1e-3))
+    M, K, _ = (np.array(m) for m in _hessians(pm)(eq_start.q))
+    res = np.abs(M) @ acs + np.abs(K) @ qs
+    res[j] += taus
+    return Scales(q=qs, dq=dqs, a=acs, tau=taus, u=4 * taus / T, residual=res, T=T)
+
+
+def _same_grid(warm_start, req, nq, to_user):
+    """Whether a warm start was solved on this collocation grid in these coordinates."""
+    o, r = getattr(warm_start, "_outcome", None), getattr(warm_start, "request", None)
+    if o is None or r is None or warm_start._pm.nq != nq:
+        return False
+    if to_user is not None and not np.array_equal(warm_start._to_user, to_user):
+        return False
+    return (r.intervals, r.degree, r.scheme) == (req.intervals, req.degree, req.scheme) \
+        and o.sol["A"].shape[2] == nq
+
+
+def _tip_size(pm, X):
+    """Largest |tip deflection| over the rows of X (each starting with q)."""
+    nq = pm.nq
+    tip = [float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in X]
+    return float(np.max(np.abs(tip)))

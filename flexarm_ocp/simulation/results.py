@@ -1,0 +1,241 @@
+"""Trajectory results shared by simulation and planning: data, derived quantities, CSV/NPZ I/O.
+
+CSV files follow the layout of docs/conventions.md §C4 (:mod:`flexarm_ocp.io.trajectory_csv`);
+every file is written atomically (:mod:`flexarm_ocp.io.files`).
+"""
+from __future__ import annotations
+
+import json
+import os
+from numbers import Integral, Real
+
+import numpy as np
+
+from ..core.errors import ModelInputError
+from ..io.files import atomic_path
+from ..io.trajectory_csv import read_trajectory_csv, write_trajectory_csv
+from . import plots
+
+
+class SimulationResult:
+    """A simulated trajectory and what can be derived from it.
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Output times (s).
+    x : ndarray (N, nx)
+        States [q; q̇] in the model's order (``state_names``).
+    tau : ndarray (N, n_joints)
+        Applied (or, with prescribed joint motion, required) joint torques (N m).
+    tip_position : ndarray (N, 2)
+        World position of the last link's tip (m).
+    tip_deflection : ndarray (N,)
+        Elastic tip deflection in the last link's frame (m).
+    energies : ndarray (N, 3)
+        Kinetic, gravity and elastic energy T, V_g, V_e (J); NaN when read without a model.
+    success : bool
+        False when the run stopped early; ``message`` says when and why.
+    message : str
+    wall_time : float
+        Seconds spent in :func:`~flexarm_ocp.simulate.simulate`.
+    steps : int
+        Integrator steps (the number of samples when the integrator does not report them).
+    model : FlexibleArmModel or None
+    state_names, input_names : list of str
+    stats : dict
+        Method, tolerances and build time.
+    """
+
+    def __init__(self, t, x, tau, tip_position, tip_deflection, energies, state_names,
+                 input_names, joint_indices, success=True, message="", wall_time=0.0, steps=0,
+                 model=None, stats=None):
+        self.t = np.asarray(t, float).ravel()
+        n = self.t.size
+        self.x = np.asarray(x, float).reshape(n, -1)
+        self.tau = np.asarray(tau, float).reshape(n, -1)
+        self.tip_position = np.asarray(tip_position, float).reshape(n, 2)
+        self.tip_deflection = np.asarray(tip_deflection, float).reshape(n)
+        self.energies = np.asarray(energies, float).reshape(n, 3)
+        self.state_names, self.input_names = list(state_names), list(input_names)
+        self.joint_indices = np.asarray(joint_indices, int)
+        self.success, self.message = bool(success), str(message)
+        self.wall_time, self.steps = float(wall_time), int(steps)
+        self.model, self.stats = model, dict(stats or {})
+
+    @classmethod
+    def from_model(cls, model, t, x, tau, **meta):
+        """Build a result, computing tip and energies with the model's CasADi functions."""
+        x = np.asarray(x, float).reshape(len(t), model.nx)
+        pos, defl = model.tip_samples(x)
+        if x.shape[0]:
+            energies = np.array(model.energies.map(x.shape[0])(x.T)).reshape(3, -1).T
+        else:
+            energies = np.zeros((0, 3))
+        return cls(t, x, tau, pos, defl, energies, model.state_names, model.input_names,
+                   model.joint_indices, model=model, **meta)
+
+    # --------------------------------------------------------------- derived quantities
+    @property
+    def nq(self):
+        """int: Number of generalized coordinates."""
+        return self.x.shape[1] // 2
+
+    @property
+    def q(self):
+        """ndarray (N, nq): Generalized coordinates."""
+        return self.x[:, :self.nq]
+
+    @property
+    def dq(self):
+        """ndarray (N, nq): Generalized rates."""
+        return self.x[:, self.nq:]
+
+    @property
+    def joint_angles(self):
+        """ndarray (N, n_joints): Joint angles θ_i (rad)."""
+        return self.x[:, self.joint_indices]
+
+    @property
+    def total_energy(self):
+        """ndarray (N,): T + V_g + V_e (J)."""
+        return self.energies.sum(axis=1)
+
+    @property
+    def max_tip_deflection(self):
+        """float: max |tip_deflection| over the run (m)."""
+        return float(np.max(np.abs(self.tip_deflection), initial=0.0))
+
+    def energy_drift(self):
+        """Relative energy drift max_t |E(t) − E(0)| / max(max_t T(t), |E(0)|, 1e-12 J).
+
+        E = T + V_g + V_e.  Meaningful as a conservation check for undamped, unforced runs;
+        otherwise it measures the net work of torques and damping.  NaN without energies.
+        """
+        E = self.total_energy
+        if E.size == 0 or not np.all(np.isfinite(E)):
+            return float("nan")
+        scale = max(float(np.max(self.energies[:, 0])), abs(E[0]), 1e-12)
+        return float(np.max(np.abs(E - E[0])) / scale)
+
+    def state_at(self, when):
+        """State at a time (linear interpolation between samples) or at a sample index.
+
+        Parameters
+        ----------
+        when : float or int
+            Time in s (a float), or a sample index (an int).
+
+        Returns
+        -------
+        ndarray (nx,)
+        """
+        if isinstance(when, Integral) and not isinstance(when, bool):
+            if not -self.t.size <= when < self.t.size:
+                raise ModelInputError(f"index {when} is outside 0..{self.t.size - 1}")
+            return self.x[when].copy()
+        if not isinstance(when, Real) or not self.t[0] - 1e-12 <= when <= self.t[-1] + 1e-12:
+            raise ModelInputError(f"time {when!r} is outside the result's range "
+                                  f"[{self.t[0]:g}, {self.t[-1]:g}] s")
+        return np.array([np.interp(when, self.t, col) for col in self.x.T])
+
+    def _need_model(self, what):
+        if self.model is None:
+            raise ModelInputError(f"{what} needs the model: pass model= when loading the result")
+        return self.model
+
+    def deflected_shape(self, when, points=21):
+        """World-frame centre lines of every link at a time or sample index.
+
+        Parameters
+        ----------
+        when : float or int
+            Time in s (a float, interpolated) or a sample index (an int).
+        points : int, optional
+            Points per link.
+
+        Returns
+        -------
+        list of ndarray (points, 2)
+            One array per link, base to tip.
+        """
+        return self._need_model("deflected_shape").deflected_shape(self.state_at(when), points)
+
+    def summary(self):
+        """dict: t_final, steps, wall_time_s, max_tip_deflection_m, energy_drift, success and
+        message (the keys of the CLI's JSON report)."""
+        return {"t_final": float(self.t[-1]) if self.t.size else 0.0, "steps": self.steps,
+                "wall_time_s": self.wall_time, "max_tip_deflection_m": self.max_tip_deflection,
+                "energy_drift": self.energy_drift(), "success": self.success,
+                "message": self.message}
+
+    # ------------------------------------------------------------------------------ I/O
+    def to_csv(self, path):
+        """Write the CSV of DESIGN §4 (atomically)."""
+        write_trajectory_csv(path, self.t, self.x, self.tau, state_names=self.state_names,
+                             input_names=self.input_names, joint_indices=self.joint_indices,
+                             tip_position=self.tip_position, tip_deflection=self.tip_deflection)
+
+    @classmethod
+    def from_csv(cls, path, model=None):
+        """Read a CSV written by :meth:`to_csv`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+        model : FlexibleArmModel, optional
+            If given (its state names must match), energies are recomputed and shapes can be
+            drawn; otherwise energies are NaN.
+        """
+        d = read_trajectory_csv(path)
+        if model is not None:
+            if d["state_names"] != list(model.state_names):
+                raise ModelInputError(f"{os.fspath(path)}: its state columns do not match the "
+                                      f"model ({model.nx} states {model.state_names[:3]}...)")
+            return cls.from_model(model, d["t"], d["x"], d["tau"])
+        n = d["t"].size
+        return cls(d["t"], d["x"], d["tau"], d["tip_position"], d["tip_deflection"],
+                   np.full((n, 3), np.nan), d["state_names"], d["input_names"],
+                   d["joint_indices"])
+
+    def to_npz(self, path):
+        """Write every array and the metadata to a NumPy ``.npz`` file (atomically)."""
+        meta = {"success": self.success, "message": self.message, "wall_time": self.wall_time,
+                "steps": self.steps, "stats": self.stats}
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, t=self.t, x=self.x, tau=self.tau, tip_position=self.tip_position,
+                     tip_deflection=self.tip_deflection, energies=self.energies,
+                     state_names=np.array(self.state_names), joint_indices=self.joint_indices,
+                     input_names=np.array(self.input_names),
+                     meta=np.array(json.dumps(meta, default=str)))
+
+    @classmethod
+    def from_npz(cls, path, model=None):
+        """Read a file written by :meth:`to_npz`; ``model`` is attached if given."""
+        try:
+            with np.load(os.fspath(path), allow_pickle=False) as z:
+                d = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise ModelInputError(f"{os.fspath(path)}: cannot read: {exc}") from None
+        meta = json.loads(str(d.pop("meta")))
+        return cls(d["t"], d["x"], d["tau"], d["tip_position"], d["tip_deflection"],
+                   d["energies"], [str(s) for s in d["state_names"]],
+                   [str(s) for s in d["input_names"]], d["joint_indices"], model=model, **meta)
+
+    # -------------------------------------------------------------------------- figures
+    def plot(self, path=None):
+        """Joint angles, torques and tip deflection against time; see :func:`plots.plot_result`."""
+        return plots.plot_result(self, path)
+
+    def plot_shapes(self, times=None, path=None, points=41):
+        """The deformed arm at chosen times; see :func:`plots.plot_shapes`."""
+        return plots.plot_shapes(self, times, path, points=points)
+
+    def animate(self, path, fps=30, points=21, max_frames=300):
+        """Write an animation (GIF, or MP4 when ffmpeg exists); see :func:`plots.animate`."""
+        return plots.animate(self, path, fps=fps, points=points, max_frames=max_frames)
+
+    def __repr__(self):
+        status = "ok" if self.success else "FAILED"
+        end = self.t[-1] if self.t.size else 0.0
+        return f"SimulationResult({self.t.size} samples, t = 0..{end:g} s, {status}: {self.message})"
