@@ -35,5 +35,5 @@ __all__ = [
     "LQGResult", "StateFeedbackController", "IncrementalFeedbackController",
     "SampledLQGController", "step_metrics",
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
-    "plan_tracker", "PlanTracker", "state_map",
+    "plan_tracker", "PlanTracker", "state_map", "profiles",
 ]

@@ -3,7 +3,6 @@ deflection, the vibration-energy Hessian, and the torque-rate tolerance of sampl
 (used by :func:`flexarm_ocp.design.lqr`)."""
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 
 from ..core.errors import ModelInputError
@@ -17,12 +16,7 @@ def _energy_hessian(model, x):
     """H with δxᵀ H δx / 2 = strain energy ½ δwᵀ K_e δw + kinetic energy of the elastic rates
     relative to the link frames ½ δẇᵀ M_ee δẇ: the vibration energy (PSD; the rigid joint
     motion is not penalised)."""
-    c = model.cache("control")
-    if "elastic_hessian" not in c:
-        c["elastic_hessian"] = ca.Function("elastic_hessian", [model.q],
-                                           [ca.hessian(model.elastic_energy, model.q)[0]])
-    Ke = np.array(c["elastic_hessian"](x[:model.nq]))
-    M = model.mass_at(x[:model.nq])
+    M, _, Ke = (np.array(v) for v in model.modal_matrices(x[:model.nq]))
     e = model.elastic_indices
     H = np.zeros((model.nx, model.nx))
     H[:model.nq, :model.nq] = 0.5 * (Ke + Ke.T)

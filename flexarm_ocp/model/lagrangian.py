@@ -340,6 +340,20 @@ class FlexibleArmModel:
             c["mass"] = ca.Function("mass_matrix", [self.q], [M], ["q"], ["M"])
         return c["mass"]
 
+    @property
+    def modal_matrices(self):
+        """casadi.Function: q -> (M, K, K_e): the mass matrix, the Hessian of the whole potential
+        V_g + V_e and that of the elastic energy V_e alone, at given coordinates (built once)."""
+        c = self.cache("model")
+        if "modal_matrices" not in c:
+            V = self.gravity_energy + self.elastic_energy
+            M = ca.substitute(self.mass_matrix, self.dq, ca.SX.zeros(self.nq))
+            c["modal_matrices"] = ca.Function(
+                "modal_matrices", [self.q],
+                [M, ca.hessian(V, self.q)[0], ca.hessian(self.elastic_energy, self.q)[0]],
+                ["q"], ["M", "K", "K_e"])
+        return c["modal_matrices"]
+
     def mass_at(self, q):
         """The mass matrix M(q) as an ndarray.
 

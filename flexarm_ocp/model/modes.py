@@ -120,18 +120,6 @@ def static_equilibrium(model, angles=None):
     return Equilibrium(angles=angles, q=q, x=x, tau=grad[model.joint_indices].copy())
 
 
-def _hessians(model):
-    fn = getattr(model, "_hessian_function", None)
-    if fn is None:
-        V = model.gravity_energy + model.elastic_energy
-        M = ca.substitute(model.mass_matrix, model.dq, ca.DM.zeros(model.nq))
-        fn = ca.Function("modal_matrices", [model.q],
-                         [M, ca.hessian(V, model.q)[0], ca.hessian(model.elastic_energy,
-                                                                   model.q)[0]])
-        model._hessian_function = fn
-    return fn
-
-
 def modal_analysis(model, clamped=False, angles=None, gravity=True):
     """Natural frequencies and mode shapes about a static configuration.
 
@@ -160,7 +148,7 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
     else:
         q = model.angles_to_q(np.zeros(model.n_joints) if angles is None else angles)
         use_gravity = False
-    M, K_all, K_el = (np.array(m) for m in _hessians(model)(q))
+    M, K_all, K_el = (np.array(m) for m in model.modal_matrices(q))
     K = K_all if use_gravity else K_el
     K = 0.5 * (K + K.T)
     M = 0.5 * (M + M.T)

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.modes import _hessians
 from .collocation import Scales
 from .systems import quasi_static_fill
 
@@ -129,7 +128,7 @@ def flexible_scales(pm, guess, req, T, eq_start):
     taus = np.max(np.abs(np.vstack([X[:, 2 * nq:], Xc[:, :, 2 * nq:].reshape(-1, n)])), axis=0)
     lim = req.torque_limit
     taus = np.where(np.isfinite(lim), lim, np.maximum(taus, 1e-3))
-    M, K, _ = (np.array(m) for m in _hessians(pm)(eq_start.q))
+    M, K, _ = (np.array(m) for m in pm.modal_matrices(eq_start.q))
     res = np.abs(M) @ acs + np.abs(K) @ qs
     res[j] += taus
     return Scales(q=qs, dq=dqs, a=acs, tau=taus, u=4 * taus / T, residual=res, T=T)

@@ -63,8 +63,7 @@ def fine_model(model, start=None):
 
 
 def _unstable_under_constant_torque(model, q_eq):
-    from ..model.modes import _hessians
-    M, K, _ = (np.array(m) for m in _hessians(model)(q_eq))
+    M, K, _ = (np.array(m) for m in model.modal_matrices(q_eq))
     lam = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (M + M.T), eigvals_only=True)
     return bool(lam[0] < -1e-9 * max(1.0, abs(lam[-1])))
 
