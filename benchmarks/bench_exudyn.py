@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Exudyn benchmark: planar flexible pendulum ("paper" arm), ANCF Cable2D.
 
-The issue's comparison code, measured on the simulate benchmark's case (bench_simulate.py reads
-results/exudyn.json).  Exudyn is not a dependency of flexarm_ocp: ``pip install exudyn`` (1.13.6
+The C++ flexible-multibody peer code (Exudyn), measured on the simulate benchmark's case
+(bench_simulate.py reads results/exudyn.json).  Exudyn is not a dependency of flexarm_ocp: ``pip install exudyn`` (1.13.6
 was measured) to run this script.  Its model is geometrically exact with axial stretching, so
 its accuracy is measured against its own fine-step reference, as ours is against ours.
 

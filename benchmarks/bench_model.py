@@ -1,6 +1,6 @@
 """Model build time and forward-dynamics evaluation cost against the element count.
 
-Targets (issue: foundation): two-link arm with 8 elements per link built in < 1 s; one
+Targets (model construction, benchmarks/README.md): two-link arm with 8 elements per link built in < 1 s; one
 forward-dynamics evaluation from Python < 20 µs (one link, 8 elements) and < 60 µs (two links,
 8 elements each).  Run: ``python benchmarks/bench_model.py``.
 """

@@ -1,4 +1,4 @@
-"""Planning solve time and iterations (issue 6 targets), without the replay verification.
+"""Planning solve time and iterations (targets: benchmarks/README.md), without the replay verification.
 
 Targets: seed arm, 8 elements, N = 100, 90° in 1 s: solve < 2 s with the full FE model and
 < 0.5 s with --modes 2; two-link arm, 4 elements per link: < 5 s.

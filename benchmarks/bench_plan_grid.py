@@ -1,4 +1,4 @@
-"""Convergence grid of the planner (issue 6): presets x element counts (and --modes 2) x
+"""Convergence grid of the planner (docs/formulation.md §F8): presets x element counts (and --modes 2) x
 N x durations from near the rigid minimum time to three times it; 90 deg on every joint.
 Prints a table and writes results/plan_grid.json.  Verification is off (solver figures only).
 

@@ -1,9 +1,9 @@
 """Forward-simulation speed and accuracy: fa.simulate against scipy's solve_ivp.
 
-Case (issue: forward simulation): the seed arm ``paper`` with 8 elements, released from rest,
+Case (forward simulation, benchmarks/README.md): the seed arm ``paper`` with 8 elements, released from rest,
 horizontal and undeformed (x0 = 0, as in the paper), under gravity, undamped and unforced, for
 10 s at rtol 1e-8.  Targets: under 0.5 s of wall time at no worse a tip accuracy than the
-issue's C++ comparison code reaches in about 2 s (Exudyn's generalized-α rows, measured by
+C++ flexible-multibody peer (Exudyn) reaches in about 2 s (Exudyn's generalized-α rows, measured by
 bench_exudyn.py and read from results/exudyn.json), and the default adaptive integrator at rtol
 1e-8 under 0.5 s (not met: see the README).  Rows include ``method='radau'`` (fixed step,
 compiled and not).
@@ -12,7 +12,8 @@ Rows: fa.simulate with its default (CVODES BDF) and the other methods, and scipy
 (BDF and Radau with the exact CasADi Jacobian, LSODA) on the same CasADi functions
 (``model.xdot`` and the Jacobian simulate uses).  Accuracy: relative energy drift and the largest
 error of the joint angle, of the tip deflection and of the tip position (world frame, the
-physical measure) against a CVODES Adams reference at rtol 1e-11.  A scipy run that exceeds ``--cap`` seconds is stopped; its time to t_final is then
+physical measure) against a CVODES Adams reference at rtol 1e-11.  A scipy run that exceeds
+``--cap`` seconds is stopped; its time to t_final is then
 extrapolated linearly (marked ``extrapolated``).  One extra row runs the default integrator from
 simulate's default start (static equilibrium, joint released), which excites every mode; another
 is the default integrator with ``compiled=True`` (right-hand side and Jacobian as C compiled
@@ -38,7 +39,8 @@ from scipy.integrate import solve_ivp
 import flexarm_ocp as fa
 from flexarm_ocp.numerics.compiling import compiler
 from flexarm_ocp.numerics.fastcall import FastFunction
-from flexarm_ocp.simulation.driver import _forward_acceleration, simulate
+from flexarm_ocp.simulation.driver import simulate
+from flexarm_ocp.simulation.integrators import forward_acceleration
 from _common import report
 
 
@@ -50,7 +52,7 @@ def scipy_run(model, T, grid, method, cap, rtol=1e-8, atol=1e-10):
     """solve_ivp on model.xdot and the exact Jacobian; stops after ``cap`` s of wall time."""
     xm = ca.MX.sym("x", model.nx)
     u = np.zeros(model.n_joints)
-    xdot = ca.vertcat(xm[model.nq:], _forward_acceleration(model)(ca.vertcat(xm, ca.DM(u))))
+    xdot = ca.vertcat(xm[model.nq:], forward_acceleration(model)(ca.vertcat(xm, ca.DM(u))))
     jac = FastFunction(ca.Function("xdot_jacobian", [xm], [ca.jacobian(xdot, xm)]))
     f = model.xdot
     t0 = time.perf_counter()

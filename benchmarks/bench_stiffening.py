@@ -1,4 +1,4 @@
-"""Stiffening and modal-reduction costs (issue 3 targets).
+"""Stiffening and modal-reduction costs (docs/formulation.md §F4, §F6), against their targets.
 
 Targets: one link, 8 elements, stiffening on: forward dynamics < 30 µs and a 20 s prescribed
 spin-up simulated in < 0.5 s; two-link reduced to 2 modes per link: forward dynamics < 15 µs.

@@ -5,7 +5,7 @@
     python benchmarks/run_all.py model growth   # chosen benchmarks, then the table
 
 Each ``bench_<name>.py`` prints its own table and writes ``results/<name>.json``, with the
-machine it ran on and its targets (from the issues) marked met or not.  The summary collects
+machine it ran on and its targets (benchmarks/README.md) marked met or not.  The summary collects
 every target into ``results/SUMMARY.md`` (the table shown in the README), with the date and
 machine of each run.  ``bench_growth.py`` also draws ``results/growth.png``.
 """

@@ -1,11 +1,11 @@
 """Independent analytic references for the tests (Euler-Bernoulli beam theory, rigid arms).
 
-Nothing here uses flexarm_ocp: these are the closed forms of DESIGN §1 and §5, solved with scipy.
+Nothing here uses flexarm_ocp: these are the closed forms of docs/validation.md §V1–§V10, solved with scipy.
 """
 import numpy as np
 from scipy.optimize import brentq
 
-# Clamped-free roots of 1 + cos(bL) cosh(bL) = 0 (DESIGN §5)
+# Clamped-free roots of 1 + cos(bL) cosh(bL) = 0 (docs/validation.md §V1)
 CLAMPED_FREE_BETA_L = np.array([1.8751040687, 4.6940911330, 7.8547574382, 10.9955407349])
 
 
@@ -45,7 +45,7 @@ def beam_omega(beta_l, EI, rho, L):
 
 
 def paper_energies(x, m1, L1, EI, g):
-    """The paper's closed forms of T, V_g and V_e for one link and one element (DESIGN §1)."""
+    """The paper's closed forms of T, V_g and V_e for one link and one element (docs/formulation.md §F3)."""
     th, u3, u4, dth, du3, du4 = x
     T = m1 * L1 / 420 * (2 * L1**2 * dth**2 * u4**2 + 147 * L1 * dth * du3
                          - 21 * L1**2 * dth * du4 + 78 * dth**2 * u3**2 + 2 * L1**2 * du4**2

@@ -1,4 +1,5 @@
-"""Tests of flexarm_ocp.arm and flexarm_ocp.presets: validation messages, I/O round trips, loading."""
+"""Tests of flexarm_ocp.model.arm and flexarm_ocp.model.presets: validation messages, I/O round
+trips, loading."""
 import dataclasses
 import json
 
@@ -86,7 +87,8 @@ def test_nonnegative_link_values(key, unit, value):
 @pytest.mark.parametrize("key,unit", [("mass", "(kg)"), ("inertia", "(kg m^2)")])
 @pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf")])
 def test_nonnegative_payload_values(key, unit, value):
-    check(arm_dict(payload={key: value}), f"payload.{key} = {value!r}", f"must be a finite number >= 0 {unit}")
+    check(arm_dict(payload={key: value}), f"payload.{key} = {value!r}",
+          f"must be a finite number >= 0 {unit}")
 
 
 @pytest.mark.parametrize("value", [0.0, -5.0, float("inf"), float("nan")])
@@ -144,7 +146,8 @@ def test_links_must_be_nonempty_list_of_tables(links, parts):
 
 
 @pytest.mark.parametrize("d,parts", [
-    (arm_dict([link(length="1.0")]), ["links[0].length = '1.0'", "must be a finite number > 0 (m)", "not a str"]),
+    (arm_dict([link(length="1.0")]),
+     ["links[0].length = '1.0'", "must be a finite number > 0 (m)", "not a str"]),
     (arm_dict([link(EI=True)]), ["links[0].EI = True", "must be a finite number > 0", "not a bool"]),
     (arm_dict(gravity=True), ["gravity = True", "not a bool"]),
     (arm_dict(gravity="9.81"), ["gravity = '9.81'", "not a str"]),
@@ -236,7 +239,8 @@ def test_presets_values():
     (lab,) = get_preset("lab-rig").links
     assert (lab.length, lab.mass_per_length, lab.EI, lab.hub_inertia) == (0.419, 0.155, 0.137, 2.08e-3)
     assert (lab.joint_friction, lab.torque_limit, get_preset("lab-rig").gravity) == (0.015, 0.5, 0.0)
-    assert "preset 'nope' is not allowed: known presets: paper, two-link, lab-rig" in error_of(get_preset, "nope")
+    assert ("preset 'nope' is not allowed: known presets: paper, two-link, lab-rig"
+            in error_of(get_preset, "nope"))
 
 
 def test_E_and_I_give_EI():
@@ -285,7 +289,8 @@ def test_elements_override():
     base = get_preset("paper")
     assert load_arm(base) is base
     assert load_arm(base, elements=3).n_elements == (3,)
-    assert "arm: elements = 0 is not allowed: must be an integer >= 1" in error_of(load_arm, "paper", elements=0)
+    assert ("arm: elements = 0 is not allowed: must be an integer >= 1"
+            in error_of(load_arm, "paper", elements=0))
 
 
 def test_with_elements():

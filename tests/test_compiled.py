@@ -8,7 +8,12 @@ from flexarm_ocp.cli import main
 from flexarm_ocp.model.lagrangian import FlexibleArmModel
 from flexarm_ocp.simulation.driver import simulate
 
-needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
+_has_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
+
+
+def needs_cc(test):
+    """A test that compiles C: skipped without a compiler, and slow (compiling takes seconds)."""
+    return pytest.mark.slow(_has_cc(test))
 
 
 @pytest.fixture(autouse=True)
@@ -26,6 +31,8 @@ def test_compiled_runs_equal_the_virtual_machine(cache):
     out = simulate(model, 0.3, torque=torque, hold="linear", compiled=True)
     assert out.success and out.stats["compiled"] and not ref.stats["compiled"]
     assert np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
+    again = simulate(model, 0.3, torque=torque, hold="linear", compiled=True)  # cached build
+    assert again.stats["compiled"] and np.array_equal(again.x, out.x)
     t = np.linspace(0.0, 0.3, 12)
     motion = (t, (0.4 * t**2)[:, None])
     ref = simulate(model, 0.3, joint_motion=motion)

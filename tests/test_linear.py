@@ -1,4 +1,4 @@
-"""Exact linearization, LQR / LQG / PD design, and the nonlinear closed loops (issue 5)."""
+"""Exact linearization, LQR / LQG / PD design, and the nonlinear closed loops (docs/formulation.md §F7)."""
 import control as ct
 import numpy as np
 import pytest
@@ -218,8 +218,9 @@ def _closed_loop(m, eq, controller, period, t_final):
     return step_metrics(res, m, eq), res
 
 
-@pytest.mark.parametrize("name, t_final, tip", [("paper", 2.0, None), ("lab-rig", 2.0, None),
-                                               ("two-link", 10.0, 3.5e-3)])
+@pytest.mark.parametrize("name, t_final, tip", [
+    ("paper", 2.0, None), ("lab-rig", 2.0, None),
+    pytest.param("two-link", 10.0, 3.5e-3, marks=pytest.mark.slow)])
 def test_lqr_beats_rigid_pd_on_nonlinear_model(name, t_final, tip):
     """From a 10° offset the digital LQR (2 ms period, torque-rate weighted) settles sooner
     than the continuous rigid-arm PD baseline and deflects the tip less.  Default tolerances,

@@ -1,4 +1,4 @@
-"""Natural frequencies against Euler-Bernoulli beam theory (DESIGN §5) and static equilibrium."""
+"""Natural frequencies against Euler-Bernoulli beam theory (docs/validation.md §V1) and static equilibrium."""
 import numpy as np
 import pytest
 

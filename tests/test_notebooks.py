@@ -24,6 +24,7 @@ def test_the_notebooks_are_there():
             "03_trajectory_planning.ipynb"} <= names, names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs_and_its_checks_pass(path, tmp_path):
     nb = nbformat.read(path, as_version=4)

@@ -1,6 +1,6 @@
 """Direct-collocation planning: convergence across element counts, the rigid-arm bound, and
-clear errors for infeasible or malformed requests.  (The replay verification is exercised in
-the benchmarks; see issue 6 for its status.)"""
+clear errors for infeasible or malformed requests, and the replay verification of a plan on a
+finer model (benchmarks/README.md has the planning grid's figures)."""
 import numpy as np
 import pytest
 
@@ -71,6 +71,7 @@ def test_bad_requests_raise_one_line_errors(kwargs, part):
     assert part in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_seed_arm_headline_residual_vibration_against_rigid_plan():
     """8 elements, 90 deg in 1 s under gravity, replayed on 16 elements: at least 100x less
     residual vibration than the rigid arm's plan, joint angles tracked to 1e-3 rad."""

@@ -12,7 +12,12 @@ from flexarm_ocp.core.errors import ModelInputError
 from flexarm_ocp.model.lagrangian import FlexibleArmModel
 from flexarm_ocp.simulation.driver import simulate
 
-needs_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
+_has_cc = pytest.mark.skipif(compiled.compiler() is None, reason="no C compiler on PATH")
+
+
+def needs_cc(test):
+    """A test that compiles C: skipped without a compiler, and slow (compiling takes seconds)."""
+    return pytest.mark.slow(_has_cc(test))
 
 
 @pytest.fixture(scope="module")

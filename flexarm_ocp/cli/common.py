@@ -8,6 +8,7 @@ import os
 import sys
 
 from ..core.errors import FlexarmError
+from ..model import FlexibleArmModel, load_arm
 
 
 class UsageError(FlexarmError, argparse.ArgumentTypeError):
@@ -63,8 +64,57 @@ def parse_angles(text: str) -> list[float]:
     return [parse_angle(p) for p in parts]
 
 
+def number_list(name: str, unit: str = "", minimum=None, inclusive=False, allow_inf=False):
+    """An argparse type: comma-separated finite numbers (one, or one per joint).
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message, e.g. ``--torque``.
+    unit : str, optional
+        Unit named in the message (``"N m"``).
+    minimum : float, optional
+        Lower bound of every value; None: any finite number.
+    inclusive : bool, optional
+        Whether ``minimum`` itself is allowed.
+    allow_inf : bool, optional
+        Accept ``inf`` (e.g. "no limit").
+
+    Returns
+    -------
+    callable
+        ``convert(text) -> list of float``, raising :class:`UsageError`.
+    """
+    bound = "" if minimum is None else f" {'>=' if inclusive else '>'} {minimum:g}"
+    what = ("numbers" if allow_inf else "finite numbers") + bound + (f" in {unit}" if unit else "")
+
+    def convert(text):
+        try:
+            values = [float(v) for v in text.split(",")]
+        except ValueError:
+            values = None
+        if not values or any(math.isnan(v) or (math.isinf(v) and not allow_inf) or (
+                minimum is not None and (
+                v < minimum or (v == minimum and not inclusive))) for v in values):
+            raise UsageError(f"{name} = {text!r} is not allowed: give {what}, "
+                             "comma-separated (one, or one per joint)")
+        return values
+    return convert
+
+
 def positive_float(name: str):
-    """An argparse type: a finite float > 0, with an error that names the option."""
+    """An argparse type: a finite float > 0, with an error that names the option.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message, e.g. ``--t-final``.
+
+    Returns
+    -------
+    callable
+        ``convert(text) -> float``.
+    """
     def convert(text):
         try:
             value = float(text)
@@ -77,7 +127,18 @@ def positive_float(name: str):
 
 
 def positive_int(name: str):
-    """An argparse type: an integer >= 1, with an error that names the option."""
+    """An argparse type: an integer >= 1, with an error that names the option.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message, e.g. ``--elements``.
+
+    Returns
+    -------
+    callable
+        ``convert(text) -> int``.
+    """
     def convert(text):
         try:
             value = int(text)
@@ -90,7 +151,13 @@ def positive_int(name: str):
 
 
 def print_json(obj) -> None:
-    """Print one JSON object on stdout (and nothing else)."""
+    """Print one JSON object on stdout (and nothing else).
+
+    Parameters
+    ----------
+    obj : dict
+        JSON-serializable object without NaN or infinities.
+    """
     json.dump(obj, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 
@@ -121,7 +188,13 @@ def _stiffening(text):
 
 
 def add_model_options(p):
-    """Options every model-building subcommand shares: --elements, --stiffening, --modes."""
+    """Options every model-building subcommand shares: --elements, --stiffening, --modes.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The subcommand's parser.
+    """
     p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
                    help="elements per link (overrides the arm file)")
     p.add_argument("--stiffening", nargs="?", const=True, default=False,
@@ -136,11 +209,14 @@ def add_model_options(p):
 def build_model(args):
     """Load the arm named on the command line and build its model from the shared options.
 
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed arguments with ``arm``, ``elements``, ``stiffening`` and ``modes``.
+
     Returns
     -------
     (Arm, FlexibleArmModel)
     """
-    from ..model.presets import load_arm
-    from ..model.lagrangian import FlexibleArmModel
     arm = load_arm(args.arm, elements=args.elements)
     return arm, FlexibleArmModel(arm, geometric_stiffening=args.stiffening, modes=args.modes)

@@ -5,8 +5,12 @@ import math
 
 import numpy as np
 
-from .common import (UsageError, add_model_options, build_model, parse_angle, parse_angles,
-                     positive_float, print_json)
+from ..control.design import (bryson_weights, default_tolerances, lqr, pd_controller,
+                              step_metrics)
+from ..control.linearization import equilibrium, pole_table
+from ..simulation.driver import simulate
+from .common import (UsageError, add_model_options, build_model, number_list, parse_angle,
+                     parse_angles, positive_float, print_json)
 
 
 def _control_period(text):
@@ -14,20 +18,6 @@ def _control_period(text):
     if text.strip().lower() in ("continuous", "none", "0"):
         return None
     return positive_float("--control-period")(text)
-
-
-def _numbers(name):
-    def convert(text):
-        try:
-            values = [float(v) for v in text.split(",")]
-        except ValueError:
-            raise UsageError(f"{name} {text!r} is not allowed: give numbers > 0, "
-                             "comma-separated (one, or one per joint)") from None
-        if not values or any(not math.isfinite(v) or v <= 0 for v in values):
-            raise UsageError(f"{name} {text!r} is not allowed: every value must be a finite "
-                             "number > 0")
-        return values
-    return convert
 
 
 def _weights(text):
@@ -47,7 +37,15 @@ def _weights(text):
 
 
 def add_parser(sub, arm_argument):
-    """Register the ``lqr`` subcommand."""
+    """Register the ``lqr`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    arm_argument : callable
+        Adds the optional positional ARM argument to a parser.
+    """
     p = sub.add_parser("lqr", help="LQR design about a static equilibrium (gain, poles, "
                        "optional nonlinear check against a PD baseline)")
     arm_argument(p)
@@ -62,7 +60,7 @@ def add_parser(sub, arm_argument):
     p.add_argument("--q-weights", type=_weights, metavar="STATE=W,...",
                    help="set diagonal entries of Q by state name, e.g. theta1=1e4,dtheta1=10 "
                    "(the other entries keep the Bryson defaults)")
-    p.add_argument("--r", type=_numbers("--r"), metavar="R",
+    p.add_argument("--r", type=number_list("--r", minimum=0.0), metavar="R",
                    help="diagonal of R: one value, or one per joint "
                    "(default 1/torque_limit^2)")
     p.add_argument("--control-period", type=_control_period, default=1e-3, metavar="S",
@@ -78,7 +76,6 @@ def add_parser(sub, arm_argument):
 
 
 def _q_matrix(model, eq, args):
-    from ..control.design import bryson_weights, default_tolerances
     d = default_tolerances(model, args.tip_tolerance)
     at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
     if args.angle_tolerance is not None and at <= 0:
@@ -109,56 +106,58 @@ def _settling(metrics):
     return "not settled" if ts is None else f"{ts:.3f} s"
 
 
-def run(args) -> int:
-    """Design the regulator, print gain and poles, optionally simulate."""
-    from ..control.design import lqr, pd_controller, step_metrics
-    from ..control.linearization import equilibrium, pole_table
-    arm, model = build_model(args)
-    eq = equilibrium(model, args.at)
-    Q, R = _q_matrix(model, eq, args)
-    res = lqr(model, eq, Q=Q, R=R, control_period=args.control_period)
+def _design_report(arm, model, eq, res, args):
+    """The JSON report of a design: operating point, gains and closed-loop poles."""
     poles = res.closed_loop_poles
     wn, zeta = pole_table(poles)
-    out = {"arm": arm.name, "elements": list(arm.n_elements), "modes": model.modes,
-           "angles_rad": [float(a) for a in eq.angles],
-           "holding_torque_Nm": [float(t) for t in eq.tau],
-           "control_period_s": args.control_period,
-           "inputs": list(model.input_names), "states": list(model.state_names),
-           "gain": [[float(v) for v in row] for row in res.gain],
-           "torque_gain": (None if res.torque_gain is None
-                           else [[float(v) for v in row] for row in res.torque_gain]),
-           "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
-           "natural_frequency_rad_s": [float(w) for w in wn],
-           "damping_ratio": [float(z) for z in zeta]}
-    ok = True
-    if args.simulate is not None:
-        from ..simulation.driver import simulate
-        x0 = equilibrium(model, eq.angles + args.offset).x
-        pd = pd_controller(model, eq)
-        runs = {}
-        for key, ctrl, period in (("lqr", res.controller, args.control_period),
-                                  ("pd", pd, None)):
-            sim = simulate(model, args.simulate, x0=x0, controller=ctrl,
-                           control_period=period, output_dt=min(2e-3, args.simulate / 200))
-            runs[key] = (step_metrics(sim, model, eq), sim)
-            ok = ok and sim.success
-        m_lqr, sim_lqr = runs["lqr"]
-        m_pd, sim_pd = runs["pd"]
-        out.update({"simulate_s": args.simulate, "offset_rad": float(args.offset),
-                    "success": bool(sim_lqr.success),
-                    "settling_time_s": m_lqr["settling_time_s"],
-                    "peak_tip_deflection_m": m_lqr["peak_tip_deflection_m"],
-                    "pd": {"bandwidth_rad_s": [float(w) for w in pd.bandwidth],
-                           "kp": [float(v) for v in pd.kp], "kd": [float(v) for v in pd.kd],
-                           "success": bool(sim_pd.success),
-                           "settling_time_s": m_pd["settling_time_s"],
-                           "peak_tip_deflection_m": m_pd["peak_tip_deflection_m"]}})
-        if not ok:
-            out["message"] = "; ".join(f"{k}: {s.message}" for k, (_, s) in runs.items()
-                                       if not s.success)
-    if args.json:
-        print_json(out)
-        return 0 if ok else 1
+    return {"arm": arm.name, "elements": list(arm.n_elements), "modes": model.modes,
+            "angles_rad": [float(a) for a in eq.angles],
+            "holding_torque_Nm": [float(t) for t in eq.tau],
+            "control_period_s": args.control_period,
+            "inputs": list(model.input_names), "states": list(model.state_names),
+            "gain": [[float(v) for v in row] for row in res.gain],
+            "torque_gain": (None if res.torque_gain is None
+                            else [[float(v) for v in row] for row in res.torque_gain]),
+            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
+            "natural_frequency_rad_s": [float(w) for w in wn],
+            "damping_ratio": [float(z) for z in zeta]}
+
+
+def _closed_loops(model, eq, res, args):
+    """Simulate the LQR and the rigid-arm PD baseline from the offset.
+
+    Returns
+    -------
+    runs : dict
+        ``{"lqr": (metrics, result), "pd": (metrics, result)}``.
+    report : dict
+        The JSON fields of the comparison.
+    """
+    x0 = equilibrium(model, eq.angles + args.offset).x
+    pd = pd_controller(model, eq)
+    runs = {}
+    for key, ctrl, period in (("lqr", res.controller, args.control_period), ("pd", pd, None)):
+        sim = simulate(model, args.simulate, x0=x0, controller=ctrl,
+                       control_period=period, output_dt=min(2e-3, args.simulate / 200))
+        runs[key] = (step_metrics(sim, model, eq), sim)
+    (m_lqr, sim_lqr), (m_pd, sim_pd) = runs["lqr"], runs["pd"]
+    report = {"simulate_s": args.simulate, "offset_rad": float(args.offset),
+              "success": bool(sim_lqr.success),
+              "settling_time_s": m_lqr["settling_time_s"],
+              "peak_tip_deflection_m": m_lqr["peak_tip_deflection_m"],
+              "pd": {"bandwidth_rad_s": [float(w) for w in pd.bandwidth],
+                     "kp": [float(v) for v in pd.kp], "kd": [float(v) for v in pd.kd],
+                     "success": bool(sim_pd.success),
+                     "settling_time_s": m_pd["settling_time_s"],
+                     "peak_tip_deflection_m": m_pd["peak_tip_deflection_m"]}}
+    failed = [f"{k}: {s.message}" for k, (_, s) in runs.items() if not s.success]
+    if failed:
+        report["message"] = "; ".join(failed)
+    return runs, report
+
+
+def _print_design(arm, model, eq, res, args):
+    """The human-readable gain matrix and pole table."""
     kind = ("continuous" if args.control_period is None
             else f"digital, T = {args.control_period:g} s")
     angles = ", ".join(f"{math.degrees(a):.4g}deg" for a in eq.angles)
@@ -176,7 +175,8 @@ def run(args) -> int:
                                            for i in range(model.n_joints)))
     print("closed-loop poles:")
     print(f"  {'real':>12}  {'imag':>12}  {'wn rad/s':>11}  {'Hz':>9}  {'zeta':>7}")
-    for p, w, z in zip(poles, wn, zeta):
+    wn, zeta = pole_table(res.closed_loop_poles)
+    for p, w, z in zip(res.closed_loop_poles, wn, zeta):
         if p.imag < 0:
             continue  # print each conjugate pair once
         print(f"  {p.real:12.5g}  {p.imag:12.5g}  {w:11.5g}  {w / (2 * np.pi):9.4g}  "
@@ -184,12 +184,46 @@ def run(args) -> int:
     if res.torque_gain is not None:
         print("torque gain K_tau (rows: inputs): "
               + "; ".join(", ".join(f"{v:.5g}" for v in row) for row in res.torque_gain))
+
+
+def _print_closed_loops(runs, args):
+    """The settling times and peak tip deflections of the LQR and PD runs."""
+    print(f"nonlinear closed loop from a {math.degrees(args.offset):g}deg offset, "
+          f"{args.simulate:g} s (settling: 2 % band on joint angles and tip position):")
+    for key, label in (("lqr", "LQR"), ("pd", "PD (rigid-arm, continuous)")):
+        m, s = runs[key]
+        status = "" if s.success else f"  [failed: {s.message}]"
+        print(f"  {label:<27} settling {_settling(m):>12}   peak tip deflection "
+              f"{m['peak_tip_deflection_m'] * 1e3:9.4f} mm{status}")
+
+
+def run(args) -> int:
+    """Design the regulator, print gain and poles, optionally simulate.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 1 when a closed-loop run failed.
+    """
+    arm, model = build_model(args)
+    eq = equilibrium(model, args.at)
+    Q, R = _q_matrix(model, eq, args)
+    res = lqr(model, eq, Q=Q, R=R, control_period=args.control_period)
+    out = _design_report(arm, model, eq, res, args)
+    runs = None
     if args.simulate is not None:
-        print(f"nonlinear closed loop from a {math.degrees(args.offset):g}deg offset, "
-              f"{args.simulate:g} s (settling: 2 % band on joint angles and tip position):")
-        for key, label in (("lqr", "LQR"), ("pd", "PD (rigid-arm, continuous)")):
-            m, s = runs[key]
-            status = "" if s.success else f"  [failed: {s.message}]"
-            print(f"  {label:<27} settling {_settling(m):>12}   peak tip deflection "
-                  f"{m['peak_tip_deflection_m'] * 1e3:9.4f} mm{status}")
+        runs, report = _closed_loops(model, eq, res, args)
+        out.update(report)
+    ok = runs is None or all(s.success for _, s in runs.values())
+    if args.json:
+        print_json(out)
+    else:
+        _print_design(arm, model, eq, res, args)
+        if runs is not None:
+            _print_closed_loops(runs, args)
     return 0 if ok else 1

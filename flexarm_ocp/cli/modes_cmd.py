@@ -3,7 +3,15 @@ from .common import add_model_options, build_model, parse_angles, positive_int, 
 
 
 def add_parser(sub, arm_argument):
-    """Register the ``modes`` subcommand."""
+    """Register the ``modes`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    arm_argument : callable
+        Adds the optional positional ARM argument to a parser.
+    """
     p = sub.add_parser("modes", help="natural frequencies (rigid joint modes excluded)")
     arm_argument(p)
     add_model_options(p)
@@ -20,7 +28,18 @@ def add_parser(sub, arm_argument):
 
 
 def run(args) -> int:
-    """Compute and print the natural frequencies."""
+    """Compute and print the natural frequencies.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     arm, model = build_model(args)
     res = model.modal_analysis(clamped=args.clamped, angles=args.at,
                                gravity=not args.no_gravity)

@@ -4,12 +4,20 @@ from __future__ import annotations
 import sys
 
 from ..planning import plan
-from .common import (add_model_options, build_model, check_output_path, parse_angles,
-                     positive_float, positive_int, print_json)
+from .common import (add_model_options, build_model, check_output_path, number_list,
+                     parse_angles, positive_float, positive_int, print_json)
 
 
 def add_parser(sub, arm_argument):
-    """Register the ``plan`` subcommand."""
+    """Register the ``plan`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    arm_argument : callable
+        Adds the optional positional ARM argument to a parser.
+    """
     p = sub.add_parser("plan", help="plan a fast rest-to-rest move with no residual vibration")
     arm_argument(p)
     p.add_argument("--goal", type=parse_angles, required=True, metavar="ANGLES",
@@ -36,16 +44,27 @@ def add_parser(sub, arm_argument):
 
 
 def _limits(text):
-    from .common import UsageError
-    try:
-        vals = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise UsageError(f"--torque-limit {text!r}: give N m values, comma-separated") from None
+    """``--torque-limit``: one value for every joint, or one per joint (N m, > 0)."""
+    vals = _torque_limits(text)
     return vals[0] if len(vals) == 1 else vals
 
 
+_torque_limits = number_list("--torque-limit", "N m", minimum=0.0, allow_inf=True)
+
+
 def run(args) -> int:
-    """Plan, report, and write the files (only when the plan converged)."""
+    """Plan, report, and write the files (only when the plan converged).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     for opt, path in (("--out", args.out), ("--plot", args.plot)):
         if path:
             check_output_path(path, opt)

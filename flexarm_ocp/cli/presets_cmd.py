@@ -4,14 +4,31 @@ from .common import print_json
 
 
 def add_parser(sub):
-    """Register the ``presets`` subcommand."""
+    """Register the ``presets`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    """
     p = sub.add_parser("presets", help="list the built-in arms")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    """List preset names with a one-line description (or their full data with --json)."""
+    """List preset names with a one-line description (or their full data with --json).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     if args.json:
         print_json({name: {"description": PRESET_DESCRIPTIONS[name],
                            "arm": get_preset(name).to_dict()} for name in preset_names()})

@@ -3,21 +3,31 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..io.figures import new_figure
 from ..io.files import atomic_path
 from ..simulation.driver import METHODS, simulate
+from ..simulation.plots import plot_result, plot_shapes
 from .common import (UsageError, add_model_options, build_model, check_output_path,
-                     parse_angles, positive_float, print_json)
+                     number_list, parse_angles, positive_float, print_json)
 
 
 def add_parser(sub, arm_argument):
-    """Register the ``simulate`` subcommand."""
+    """Register the ``simulate`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    arm_argument : callable
+        Adds the optional positional ARM argument to a parser.
+    """
     p = sub.add_parser("simulate", help="simulate the arm (default: the paper's released arm)")
     arm_argument(p)
     add_model_options(p)
     p.add_argument("--t-final", type=positive_float("--t-final"), default=2.0, metavar="S",
                    help="simulated time in s (default 2)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--torque", type=_floats, metavar="NM",
+    g.add_argument("--torque", type=number_list("--torque", "N m"), metavar="NM",
                    help="constant joint torques, comma-separated (default 0)")
     g.add_argument("--torque-csv", metavar="FILE",
                    help="torque samples: columns t, tau1, ... (header row; linear hold)")
@@ -41,7 +51,7 @@ def add_parser(sub, arm_argument):
                         "(default min(1 ms, output step))")
     p.add_argument("--compiled", action="store_true",
                    help="evaluate the dynamics as C compiled with the system compiler (gcc/cc;"
-                        " cached on disk): about 2x faster on long runs")
+                        " cached on disk): about 2.3x faster on long runs")
     p.add_argument("--out", default="simulation.csv", metavar="FILE.csv",
                    help="CSV output (default simulation.csv)")
     p.add_argument("--plot", default="simulation.png", metavar="FILE.png",
@@ -50,13 +60,6 @@ def add_parser(sub, arm_argument):
     p.add_argument("--animate", metavar="FILE.gif", help="also write an animation")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
-
-
-def _floats(text):
-    try:
-        return [float(v) for v in text.split(",")]
-    except ValueError:
-        raise UsageError(f"--torque {text!r}: give numbers in N m, comma-separated") from None
 
 
 def _torque_csv(path, n):
@@ -93,7 +96,18 @@ def _joint_motion_csv(path, n):
 
 
 def run(args) -> int:
-    """Simulate and write the CSV (and figures)."""
+    """Simulate and write the CSV (and figures).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status.
+    """
     for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
         if path and path != "none":
             check_output_path(path, opt)
@@ -134,11 +148,9 @@ def run(args) -> int:
 
 def _figure(res, path):
     """History and deflected shapes side by side, like the paper's figures."""
-    from matplotlib.figure import Figure
-    from ..simulation.plots import plot_result, plot_shapes
     fig_a = plot_result(res)
     fig_b = plot_shapes(res)
-    fig = Figure(figsize=(14, 6))
+    fig = new_figure(figsize=(14, 6))
     for k, src in enumerate((fig_a, fig_b)):
         src.canvas.draw()
         img = np.asarray(src.canvas.buffer_rgba())

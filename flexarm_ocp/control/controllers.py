@@ -43,7 +43,17 @@ class StateFeedbackController:
         self.name = name
 
     def torque(self, x):
-        """Unsaturated τ* − K (x − x*)."""
+        """Unsaturated τ* − K (x − x*).
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            State.
+
+        Returns
+        -------
+        ndarray, shape (n_joints,)
+        """
         return self.tau_eq - self.gain @ (np.asarray(x, dtype=float).ravel() - self.x_eq)
 
     def __call__(self, t, x):
@@ -107,7 +117,17 @@ class IncrementalFeedbackController(StateFeedbackController):
         self.reset()
 
     def torque(self, x):
-        """Unsaturated torque of the next sample at state x (the memory is not updated)."""
+        """Unsaturated torque of the next sample at state x (the memory is not updated).
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,)
+            State.
+
+        Returns
+        -------
+        ndarray, shape (n_joints,)
+        """
         return incremental_torque(self.gain, self.torque_gain, self._prev,
                                   np.asarray(x, dtype=float).ravel() - self.x_eq, self.tau_eq)
 

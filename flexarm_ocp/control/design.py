@@ -7,7 +7,7 @@
 * :func:`pd_controller`: the joint PD baseline tuned on the rigid arm.
 
 The Riccati equations are solved in scaled modal coordinates
-(:func:`flexarm_ocp.linear.modal_basis`): in the raw coordinates the undamped finite-element
+(:func:`flexarm_ocp.control.linearization.modal_basis`): in the raw coordinates the undamped finite-element
 modes make them too badly conditioned for the Schur solvers.
 """
 from __future__ import annotations
@@ -17,14 +17,15 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
+from ..core.errors import ModelInputError
+from ..core.validation import vector
 from .controllers import (IncrementalFeedbackController, SampledLQGController,
                           StateFeedbackController, step_metrics)
-from .weights import (bryson_weights, default_tolerances,
-                     default_torque_rate_tolerance, link_tip_rows)
-from ..core.errors import ModelInputError
-from .linearization import (DEFAULT_GAUGE_OFFSET, DEFAULT_NOISE, OUTPUTS, _as_vector, _sorted_poles,
-                     linearize, modal_basis, operating_point, output_function, pole_table,
-                     rigid_joint_inertia)
+from .linearization import (DEFAULT_GAUGE_OFFSET, DEFAULT_NOISE, OUTPUTS, linearize,
+                            modal_basis, operating_point, output_function, pole_table,
+                            rigid_joint_inertia, sorted_poles)
+from .weights import (bryson_weights, default_tolerances, default_torque_rate_tolerance,
+                      link_tip_rows)
 
 __all__ = ["lqr", "lqg", "pd_controller", "bryson_weights", "default_tolerances",
            "default_torque_rate_tolerance", "link_tip_rows", "LQRResult", "LQGResult",
@@ -101,7 +102,7 @@ class LQRResult:
     controller : StateFeedbackController
         u = τ* − K (x − x*), saturated at the torque limits, for :func:`flexarm_ocp.simulate`;
         with a torque-rate weight an
-        :class:`~flexarm_ocp.controllers.IncrementalFeedbackController`.
+        :class:`~flexarm_ocp.control.controllers.IncrementalFeedbackController`.
     torque_gain : ndarray (n_joints, n_joints) or None
         K_τ of the torque-rate-weighted sampled design (None otherwise).
     torque_rate_tolerance : ndarray or None
@@ -124,14 +125,6 @@ class LQRResult:
     def damping(self):
         """(wn, zeta) of the closed-loop poles, see :func:`pole_table`."""
         return pole_table(self.closed_loop_poles)
-
-    @property
-    def closed_loop(self):
-        """control.StateSpace: δẋ = (A − B K) δx + B v, the gain applied continuously."""
-        s = self.sys
-        return ct.ss(s.A - s.B @ self.gain, s.B, s.C, s.D, states=s.state_labels,
-                     inputs=s.input_labels, outputs=s.output_labels,
-                     name=f"{s.name}_closed_loop")
 
 
 def _period(control_period):
@@ -166,7 +159,7 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     which stays stable where a continuous gain sampled too slowly would not).  A sampled
     design also weights the torque rate, ∫ τ̇ᵀ R_τ̇ τ̇ dt with R_τ̇ = diag(1/tol_τ̇²), by
     augmenting the state with the held torque and taking its increment as the input (the
-    controller is then :class:`~flexarm_ocp.controllers.IncrementalFeedbackController`): the
+    controller is then :class:`~flexarm_ocp.control.controllers.IncrementalFeedbackController`): the
     regulator no longer answers an offset with a torque step that rings the structure.
 
     Parameters
@@ -174,7 +167,7 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     model : FlexibleArmModel
         Full or modally reduced model.
     x_eq : optional
-        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+        Operating point, see :func:`~flexarm_ocp.control.linearization.operating_point`.
     Q, R : array_like, optional
         Weights (matrices, or diagonals).  Default: Bryson's rule (:func:`bryson_weights`).
     tau_eq : array_like, optional
@@ -216,7 +209,7 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
                                       "not allowed: use 'auto', None or a number > 0 (N m/s)")
             rate = default_torque_rate_tolerance(model, x, torque_scale)
         else:
-            rate = _as_vector(torque_rate_tolerance, model.n_joints, "torque_rate_tolerance")
+            rate = vector(torque_rate_tolerance, model.n_joints, "torque_rate_tolerance")
             if np.any(~np.isfinite(rate)) or np.any(rate <= 0):
                 raise ModelInputError("torque_rate_tolerance must be a finite number > 0 "
                                       "(N m/s) for every joint")
@@ -228,7 +221,7 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     else:
         K, Kt, S, E = _rate_lqr_solve(A, B, Q, R, np.diag(1.0 / rate**2), Tm, T)
         ctrl = IncrementalFeedbackController(K, Kt, x, tau, model.torque_limits, T, name="lqr")
-    return LQRResult(gain=K, closed_loop_poles=_sorted_poles(E), Q=Q, R=R, S=S,
+    return LQRResult(gain=K, closed_loop_poles=sorted_poles(E), Q=Q, R=R, S=S,
                      sys=sys, x_eq=x, tau_eq=tau, control_period=T, controller=ctrl,
                      torque_gain=Kt, torque_rate_tolerance=rate)
 
@@ -271,7 +264,7 @@ class LQGResult:
     @property
     def closed_loop_poles(self):
         """ndarray: regulator and estimator poles (separation principle)."""
-        return _sorted_poles(np.concatenate([self.lqr.closed_loop_poles,
+        return sorted_poles(np.concatenate([self.lqr.closed_loop_poles,
                                              self.estimator_poles]))
 
 
@@ -286,10 +279,10 @@ def _noise_vector(noise, kinds, names):
         out = []
         for kind in dict.fromkeys(kinds):
             n = kinds.count(kind)
-            out.append(_as_vector(noise.get(kind, DEFAULT_NOISE[kind]), n, f"noise[{kind!r}]"))
+            out.append(vector(noise.get(kind, DEFAULT_NOISE[kind]), n, f"noise[{kind!r}]"))
         v = np.concatenate(out)
     else:
-        v = _as_vector(noise, len(names), "noise")
+        v = vector(noise, len(names), "noise")
     if np.any(v <= 0):
         raise ModelInputError("measurement noise levels must be > 0 (a Kalman filter needs "
                               "every measurement to be noisy)")
@@ -307,7 +300,7 @@ def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
     sample k the controller measures y_k = h(x_k) − h(x*) + v_k — the nonlinear outputs h with
     Gaussian noise v_k ~ N(0, diag(noise²)) from a seeded generator — updates its estimate,
     applies u_k = τ* − K x̂_k saturated at the torque limits and predicts the next state
-    (:class:`~flexarm_ocp.controllers.SampledLQGController`).  The filter assumes a white
+    (:class:`~flexarm_ocp.control.controllers.SampledLQGController`).  The filter assumes a white
     torque disturbance of ``process_noise`` through B_d; it starts from x̂ = x* (or
     ``x_hat0``) with the stationary covariance (python-control ``dlqe``) plus
     ``initial_angle_std``² on the joint angles, so a first encoder reading is trusted, and
@@ -318,12 +311,12 @@ def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
     model : FlexibleArmModel
         The model.
     x_eq : optional
-        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+        Operating point, see :func:`~flexarm_ocp.control.linearization.operating_point`.
     measurements : sequence of str, optional
         Output kinds measured (:data:`OUTPUTS`); default joint encoders and root strain gauges.
     noise : dict or array_like, optional
         Measurement-noise standard deviations: per kind (``{"angles": 1e-3}``; missing kinds
-        from :data:`~flexarm_ocp.linear.DEFAULT_NOISE`) or one value per channel.
+        from :data:`~flexarm_ocp.control.linearization.DEFAULT_NOISE`) or one value per channel.
     tau_eq : array_like, optional
         Operating torque; default the holding torque.
     process_noise : float or array_like, optional
@@ -364,7 +357,7 @@ def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
     sysd = ct.c2d(ct.ss(A, reg.sys.B, C, 0), T)
     Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
     tau_scale = 1.0 / np.sqrt(np.diag(reg.R))
-    w = 0.05 * tau_scale if process_noise is None else _as_vector(
+    w = 0.05 * tau_scale if process_noise is None else vector(
         process_noise, model.n_joints, "process_noise")
     if np.any(w <= 0):
         raise ModelInputError("process_noise must be > 0 for every joint")
@@ -378,10 +371,10 @@ def lqg(model, x_eq=None, measurements=("angles", "root_strain"), noise=None, *,
     P = Tm @ np.asarray(Pz) @ Tm.T
     P = 0.5 * (P + P.T)
     Mgain = P @ C.T @ np.linalg.inv(C @ P @ C.T + V)
-    est = _sorted_poles(np.log(np.asarray(Ez, dtype=complex)) / T)
+    est = sorted_poles(np.log(np.asarray(Ez, dtype=complex)) / T)
     P0 = P.copy()
     P0[model.joint_indices, model.joint_indices] += initial_angle_std**2
-    x_hat0 = None if x_hat0 is None else _as_vector(x_hat0, model.nx, "x_hat0")
+    x_hat0 = None if x_hat0 is None else vector(x_hat0, model.nx, "x_hat0")
     ctrl = SampledLQGController(Ad, Bd, C, reg.gain, W, V, P0, x, tau, model.torque_limits, T,
                                 measurement=fn, y_eq=y_eq.ravel(), noise=sigma, seed=seed,
                                 x_hat0=x_hat0, transform=Tm)
@@ -408,7 +401,7 @@ def pd_controller(model, x_eq=None, tau_eq=None, bandwidth=None, damping_ratio=1
     model : FlexibleArmModel
         The model.
     x_eq, tau_eq : optional
-        Operating point, see :func:`~flexarm_ocp.linear.operating_point`.
+        Operating point, see :func:`~flexarm_ocp.control.linearization.operating_point`.
     bandwidth : float or array_like, optional
         ω (rad/s) per joint; default a third of the model's first clamped natural frequency,
         the usual margin below the first structural mode.
@@ -434,7 +427,7 @@ def pd_controller(model, x_eq=None, tau_eq=None, bandwidth=None, damping_ratio=1
     if bandwidth is None:
         w1 = model.natural_frequencies(clamped=True, angles=x[model.joint_indices])
         bandwidth = abs(float(w1[0])) / 3.0
-    w = _as_vector(bandwidth, model.n_joints, "bandwidth")
+    w = vector(bandwidth, model.n_joints, "bandwidth")
     if np.any(w <= 0) or not np.isfinite(damping_ratio) or damping_ratio <= 0:
         raise ModelInputError("bandwidth and damping_ratio must be > 0")
     J = rigid_joint_inertia(model, x[model.joint_indices])

@@ -15,7 +15,7 @@ towards +y) compresses that side.  w''(0) comes from the Hermite shape functions
 first element, w''(0) = φ₃''(0) w₂ + φ₄''(0) w'₂ = 6/l² w₂ − 2/l w'₂ (the root node is clamped),
 mapped through the link's basis for modally reduced models.
 
-The regulator and estimator designs built on this live in :mod:`flexarm_ocp.design`.
+The regulator and estimator designs built on this live in :mod:`flexarm_ocp.control.design`.
 """
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg
 
 from ..core.errors import ModelInputError
+from ..core.validation import vector
 from ..model.fem import shape_functions
 from ..model.modes import Equilibrium, check_mass_matrix
 
@@ -37,19 +38,6 @@ DEFAULT_NOISE = {"angles": 1e-3, "tip": 1e-3, "tip_deflection": 1e-4, "root_stra
                  "root_curvature": 1e-3, "state": 1e-4}
 
 DEFAULT_GAUGE_OFFSET = 1e-3  # m, half the thickness of a 2 mm strip
-
-
-def _as_vector(v, n, what):
-    try:
-        arr = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
-    except (TypeError, ValueError):
-        raise ModelInputError(f"{what} = {v!r} is not allowed: must be numbers") from None
-    if arr.size == 1 and n > 1:
-        arr = np.repeat(arr, n)
-    if arr.size != n or not np.all(np.isfinite(arr)):
-        raise ModelInputError(f"{what} has {arr.size} values (or non-finite ones); "
-                              f"the model needs {n} finite values")
-    return arr
 
 
 # ------------------------------------------------------------------ equilibrium, point
@@ -96,7 +84,7 @@ def operating_point(model, x_eq=None, tau_eq=None):
         eq = equilibrium(model) if x_eq is None else x_eq
         x, tau = np.asarray(eq.x, float).copy(), np.asarray(eq.tau, float).copy()
     else:
-        v = _as_vector(x_eq, np.size(x_eq), "x_eq")
+        v = vector(x_eq, np.size(x_eq), "x_eq")
         if v.size == nu:
             eq = equilibrium(model, v)
             x, tau = eq.x.copy(), eq.tau.copy()
@@ -108,7 +96,7 @@ def operating_point(model, x_eq=None, tau_eq=None):
             raise ModelInputError(f"x_eq has {v.size} values: give {nu} joint angles, the "
                                   f"full state of {model.nx} values or an Equilibrium")
     if tau_eq is not None:
-        tau = _as_vector(tau_eq, nu, "tau_eq")
+        tau = vector(tau_eq, nu, "tau_eq")
     return x, tau
 
 
@@ -218,7 +206,7 @@ def jacobians(model, x, tau):
         c["jac"] = ca.Function("linearization", [xm, um],
                                [ca.jacobian(f, xm), ca.jacobian(f, um)], ["x", "tau"],
                                ["A", "B"])
-    A, B = c["jac"](_as_vector(x, model.nx, "x"), _as_vector(tau, model.n_joints, "tau"))
+    A, B = c["jac"](vector(x, model.nx, "x"), vector(tau, model.n_joints, "tau"))
     return np.array(A), np.array(B)
 
 
@@ -284,7 +272,18 @@ def pole_table(poles):
     return wn, zeta
 
 
-def _sorted_poles(p):
+def sorted_poles(p):
+    """Poles sorted by magnitude, then by imaginary part.
+
+    Parameters
+    ----------
+    p : array_like
+        Poles (complex).
+
+    Returns
+    -------
+    ndarray of complex
+    """
     p = np.asarray(p, dtype=complex)
     return p[np.lexsort((p.imag, np.abs(p)))]
 

@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .controllers import incremental_torque
 from ..core.errors import ModelInputError
+from .controllers import incremental_torque
+from .design import lqr
 
 __all__ = ["state_map", "PlanTracker", "plan_tracker"]
 
@@ -162,7 +163,19 @@ class PlanTracker:
         return x, tau
 
     def torque(self, t, x):
-        """Unsaturated torque at time t and state x (the memory is not updated)."""
+        """Unsaturated torque at time t and state x (the memory is not updated).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, shape (nx,)
+            State.
+
+        Returns
+        -------
+        ndarray, shape (n_joints,)
+        """
         x_r, tau_p = self.reference(t)
         dx = np.asarray(x, dtype=float).ravel() - x_r
         if self.torque_gain is not None:
@@ -209,7 +222,7 @@ def plan_tracker(plan, model=None, control_period=1e-3, samples=None, **lqr_opti
     Returns
     -------
     PlanTracker
-        With ``design`` the :class:`~flexarm_ocp.design.LQRResult` of the goal regulator (its
+        With ``design`` the :class:`~flexarm_ocp.control.design.LQRResult` of the goal regulator (its
         torque gain, if the design has one, makes the law incremental).
 
     Raises
@@ -217,8 +230,6 @@ def plan_tracker(plan, model=None, control_period=1e-3, samples=None, **lqr_opti
     ModelInputError
         If the plan did not converge, or the models do not match (see :func:`state_map`).
     """
-    from .design import lqr
-
     if not getattr(plan, "success", False):
         raise ModelInputError("plan_tracker needs a converged plan "
                               f"({getattr(plan, 'message', 'no plan given')})")
@@ -234,4 +245,4 @@ def plan_tracker(plan, model=None, control_period=1e-3, samples=None, **lqr_opti
     limits = model.torque_limits.copy()
     return PlanTracker(t_ref, x_plan @ S.T, plan.t_knots, plan.tau_knots, design.gain, eq.x,
                        eq.tau, limits, control_period=control_period, design=design,
-                       torque_gain=getattr(design, "torque_gain", None))
+                       torque_gain=design.torque_gain)

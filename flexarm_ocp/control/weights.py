@@ -1,12 +1,12 @@
 """Bryson-rule weights of the regulators: tolerances, the rows of each link's elastic tip
 deflection, the vibration-energy Hessian, and the torque-rate tolerance of sampled designs
-(used by :func:`flexarm_ocp.design.lqr`)."""
+(used by :func:`flexarm_ocp.control.design.lqr`)."""
 from __future__ import annotations
 
 import numpy as np
 
 from ..core.errors import ModelInputError
-from .linearization import _as_vector
+from ..core.validation import vector
 
 __all__ = ["bryson_weights", "default_tolerances", "default_torque_rate_tolerance",
            "link_tip_rows"]
@@ -98,7 +98,7 @@ def default_torque_rate_tolerance(model, x_eq, torque_scale=None):
     """
     w1 = abs(float(model.natural_frequencies(clamped=True,
                                               angles=x_eq[model.joint_indices])[0]))
-    lim = model.torque_limits if torque_scale is None else _as_vector(torque_scale,
+    lim = model.torque_limits if torque_scale is None else vector(torque_scale,
                                                                    model.n_joints,
                                                                    "torque_scale")
     lim = np.where(np.isfinite(lim), lim, 1.0)
@@ -172,7 +172,7 @@ def bryson_weights(model, x_eq, tau_eq, angle_tolerance, rate_tolerance=None,
         lim = model.torque_limits
         scale = np.where(np.isfinite(lim), lim, np.maximum(np.abs(tau_eq), 1.0))
     else:
-        scale = _as_vector(torque_scale, nu, "torque_scale")
+        scale = vector(torque_scale, nu, "torque_scale")
         if np.any(scale <= 0):
             raise ModelInputError("torque_scale must be > 0 for every joint")
     return 0.5 * (Q + Q.T), np.diag(1.0 / scale**2)

@@ -82,6 +82,15 @@ def _real(value):
     return isinstance(value, Real) and not isinstance(value, bool)
 
 
+def _bounded(value, what, error, strict):
+    """A finite number above zero (``strict``) or not below it, as float."""
+    if (not _real(value) or not math.isfinite(value) or value < 0
+            or (strict and value == 0)):
+        raise not_allowed(what, value, f"must be a finite number {'>' if strict else '>='} 0",
+                          error)
+    return float(value)
+
+
 def positive(value, what, error=ModelInputError):
     """A finite number > 0, as float.
 
@@ -103,35 +112,22 @@ def positive(value, what, error=ModelInputError):
     error
         If ``value`` is not a finite real number > 0.
     """
-    if not _real(value) or not math.isfinite(value) or value <= 0:
-        raise not_allowed(what, value, "must be a finite number > 0", error)
-    return float(value)
+    return _bounded(value, what, error, strict=True)
 
 
 def nonnegative(value, what, error=ModelInputError):
-    """A finite number >= 0, as float.
+    """A finite number >= 0, as float (same parameters as :func:`positive`).
 
     Parameters
     ----------
-    value : object
-        The number to check.
-    what : str
-        Its name for the message.
-    error : type, optional
-        The exception class.
+    value, what, error
+        As for :func:`positive`.
 
     Returns
     -------
     float
-
-    Raises
-    ------
-    error
-        If ``value`` is not a finite real number >= 0.
     """
-    if not _real(value) or not math.isfinite(value) or value < 0:
-        raise not_allowed(what, value, "must be a finite number >= 0", error)
-    return float(value)
+    return _bounded(value, what, error, strict=False)
 
 
 def integer(value, what, lo, hi=None, error=ModelInputError):
@@ -166,7 +162,7 @@ def integer(value, what, lo, hi=None, error=ModelInputError):
     return int(value)
 
 
-def vector(value, n, what, *, broadcast=True, allow_inf=False, needs="the model needs",
+def vector(value, n, what, *, broadcast=True, allow_inf=False, needs="the model needs {n}",
            error=ModelInputError):
     """A float vector of exactly ``n`` finite values.
 
@@ -183,7 +179,8 @@ def vector(value, n, what, *, broadcast=True, allow_inf=False, needs="the model 
     allow_inf : bool, optional
         Accept ±inf (e.g. "no limit"); NaN is always refused.
     needs : str, optional
-        Who needs ``n`` values, for the count message (``"the arm has"``, ...).
+        The count message's second half, formatted with ``n`` (e.g. ``"the arm has {n}
+        joints (give one, or one per joint)"``).
     error : type, optional
         The exception class.
 
@@ -203,8 +200,7 @@ def vector(value, n, what, *, broadcast=True, allow_inf=False, needs="the model 
     if broadcast and arr.size == 1 and n > 1:
         arr = np.repeat(arr, n)
     if arr.size != n:
-        hint = " (give one, or one per joint)" if broadcast and n > 1 else ""
-        raise error(f"{what} has {arr.size} values; {needs} {n}{hint}")
+        raise error(f"{what} has {arr.size} values; " + needs.format(n=n))
     bad = np.isnan(arr) if allow_inf else ~np.isfinite(arr)
     if np.any(bad):
         kind = "must not be NaN" if allow_inf else "values must be finite"

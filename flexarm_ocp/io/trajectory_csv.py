@@ -67,6 +67,11 @@ def write_trajectory_csv(path, t, x, tau, model=None, *, state_names=None, input
 def read_trajectory_csv(path):
     """Read a CSV written by :func:`write_trajectory_csv`.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+
     Returns
     -------
     dict

@@ -1,6 +1,6 @@
 """Arm description: links, hubs, payload and gravity, with validated dict/TOML input and output.
 
-Every invalid value raises :class:`~flexarm_ocp.errors.ArmConfigError` with a one-line message
+Every invalid value raises :class:`~flexarm_ocp.core.errors.ArmConfigError` with a one-line message
 ``SOURCE: KEY.PATH = VALUE is not allowed: WHAT IS ALLOWED``.
 """
 from __future__ import annotations
@@ -140,7 +140,8 @@ class Link:
     Raises
     ------
     ArmConfigError
-        If a value is out of range or of the wrong type. Integers are stored as floats.
+        If a value is out of range or of the wrong type. Numeric values are stored as floats,
+        ``elements`` as an int.
     """
 
     length: float

@@ -1,7 +1,7 @@
 """Cubic Hermite Euler-Bernoulli beam elements and link-level assembly (numeric, numpy).
 
 A link of length L is split into n equal elements of length l = L/n.  The transverse deflection
-of element j is y(x) = sum_k phi_k(x) u_k with the cubic Hermite shape functions (DESIGN §1)
+of element j is y(x) = sum_k phi_k(x) u_k with the cubic Hermite shape functions (docs/formulation.md §F1)
 
     phi_1 = 1 - 3x²/l² + 2x³/l³,  phi_2 = x - 2x²/l + x³/l²,
     phi_3 = 3x²/l² - 2x³/l³,      phi_4 = -x²/l + x³/l²,

@@ -1,6 +1,6 @@
 """The nonlinear finite-element model of a flexible arm: kinematics, energies, Lagrange's equations.
 
-Coordinates follow DESIGN §2: link by link, the joint angle θ_i then the free nodal coordinates of
+Coordinates (docs/conventions.md §C2): link by link, the joint angle θ_i then the free nodal coordinates of
 link i (w_2, w'_2, …, w_tip, w'_tip).  Link i's frame has absolute angle
 
     α_i = Σ_{k≤i} θ_k + Σ_{k<i} w'_k(L_k),
@@ -10,22 +10,23 @@ and its base sits at the deformed tip of link i-1.  A point at abscissa X of lin
     r = r_Oi + R(α_i) [X ; w_i(X)].
 
 Because w_i(X) = N(X) w_i is linear in the nodal coordinates, every energy integral reduces to
-the precomputed link integrals of :mod:`flexarm_ocp.fem` (exact, no quadrature error):
+the precomputed link integrals of :mod:`flexarm_ocp.model.fem` (exact, no quadrature error):
 
     T_i = ½ [ m |ṙ_O|² + 2 ṙ_O · R (α̇ S P + [0, a·ẇ]) + α̇² (J + wᵀ M w) + 2 α̇ b·ẇ + ẇᵀ M ẇ ],
     P   = [ρL²/2, a·w] (first moments),  S = [[0, -1], [1, 0]],  J = ρL³/3,
     V_g = g ( m r_O,y + [sin α, cos α] · P ),    V_e = ½ wᵀ K w.
 
-With geometric stiffening (DESIGN §3) the link is inextensible: a point foreshortens by
+With geometric stiffening (docs/formulation.md §F4) the link is inextensible: a point foreshortens by
 s(X) = ½ ∫₀ˣ w'² dξ = ½ wᵀ G(X) w and sits at [X − s(X), w(X)].  Then P = [ρL²/2 − ½ wᵀA₀w,
 a·w], the base-velocity term gains [−wᵀA₀ẇ, 0], the rotary term J + wᵀMw becomes
 J − wᵀA₁w + wᵀMw, and the outboard links and the payload hang on the foreshortened tip
 [L − ½ wᵀGw, w(L)].  To second order in the elastic coordinates this is the consistent
 first-order theory of Kane, Ryan & Banerjee (J. Guidance 10(2), 1987), which gives the Southwell
 stiffening Ω²(A₁ − M) of a rotating link.  With ``geometric_stiffening='exact'`` the kinetic
-energy also keeps the exact higher-order terms of the inextensible kinematics, ∫ρs² (in the rotary term), ∫ρṡ² and ∫ρ(wṡ − sẇ) (in the
-moment of the relative velocity), by 6-point Gauss quadrature per element with s accumulated
-element by element (exact for the polynomial s of the Hermite ansatz).  Then T = ½∫ρ|ṙ|² holds
+energy also keeps the exact higher-order terms of the inextensible kinematics, ∫ρs² (in the
+rotary term), ∫ρṡ² and ∫ρ(wṡ − sẇ) (in the moment of the relative velocity), by 6-point
+Gauss quadrature per element with s accumulated element by element (exact for the polynomial s
+of the Hermite ansatz).  Then T = ½∫ρ|ṙ|² holds
 exactly, so M(q) is positive definite at every configuration; dropping these terms, as the
 first-order theory does, can make M indefinite for a link with no hub inertia and a large sag
 (there a rigid rotation of the frame is nearly cancelled by a linear deflection, and along that
@@ -42,11 +43,12 @@ import numpy as np
 from .arm import Arm
 from .presets import load_arm
 from ..core.errors import ModelInputError
+from ..core.validation import vector
 from ..numerics.factorization import cholesky_solve
 from ..numerics.fastcall import FastFunction
 from .fem import element_foreshortening_quadrature, element_geometric, link_matrices
 from .reduction import parse_modes, reduce_links
-from . import modes as _modes
+from .queries import ModelQueries
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -63,7 +65,7 @@ def _rot(alpha):
     return ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
 
 
-class FlexibleArmModel:
+class FlexibleArmModel(ModelQueries):
     """Fully nonlinear finite-element model of a planar flexible arm.
 
     Parameters
@@ -78,7 +80,7 @@ class FlexibleArmModel:
         a large static sag), at about 20× the evaluation cost of the full FE model.
     modes : int or sequence of int, optional
         Replace each link's nodal coordinates by its first k clamped modes
-        (see :mod:`flexarm_ocp.reduction`); one count for all links or one per link.
+        (see :mod:`flexarm_ocp.model.reduction`); one count for all links or one per link.
     elements : int or sequence of int, optional
         Override the number of elements of every link (or of each link).
 
@@ -87,7 +89,7 @@ class FlexibleArmModel:
     arm : Arm
         The description the model was built from.
     q, dq : casadi.SX
-        Generalized coordinates and rates (column vectors, ordering of DESIGN §2).
+        Generalized coordinates and rates (column vectors, ordering of docs/conventions.md §C2).
     x : casadi.SX
         State [q; dq].
     tau : casadi.SX
@@ -109,8 +111,10 @@ class FlexibleArmModel:
     input_matrix : numpy.ndarray
         B, shape (nq, n_joints): torque i acts on θ_i.
     forward_dynamics : casadi.Function
-        (x, tau) -> xdot.  An MX function (M from SX, then a numeric sparse LDL solve, so no
-        symbolic inverse of M is formed): call it with numbers or ``casadi.MX`` symbols.
+        (x, tau) -> xdot, with no symbolic inverse of M (docs/formulation.md §F5): an MX
+        function (M from SX, then a numeric sparse LDL solve) for models of more than 8
+        coordinates, an SX function with a symbolic Cholesky solve for smaller (modally
+        reduced) ones.  Call it with numbers or CasADi symbols.
     implicit_dynamics : casadi.Function
         (x, a, tau) -> M a + f - B tau.
     energies : casadi.Function
@@ -285,7 +289,7 @@ class FlexibleArmModel:
         self.mass_and_rhs = ca.Function("mass_and_rhs", [x, tau], [Mc, rhs],
                                         ["x", "tau"], ["M", "rhs"])
         # Forward dynamics: M is evaluated from SX, the linear solve is numeric (MX + sparse LDL),
-        # which avoids forming a symbolic inverse of M (DESIGN §6).
+        # which avoids forming a symbolic inverse of M (docs/formulation.md §F5).
         # Small (modally reduced) models instead get an SX Cholesky solve: a few hundred
         # operations, and no MX call overhead (about 8 µs per call).
         if self.nq <= _SYMBOLIC_SOLVE_MAX:
@@ -312,147 +316,7 @@ class FlexibleArmModel:
             "potential_gradient", [self.q],
             [ca.gradient(self.gravity_energy + self.elastic_energy, self.q)])
 
-    # ------------------------------------------------------------ conveniences
-    def cache(self, owner):
-        """A dictionary owned by the model for the numeric functions a layer builds from it.
-
-        Compiled CasADi functions depend only on the model, so they are built once per model and
-        kept here, one dictionary per ``owner`` (e.g. ``"simulation"``, ``"control"``).
-
-        Parameters
-        ----------
-        owner : str
-            Who stores in it.
-
-        Returns
-        -------
-        dict
-        """
-        return self._caches.setdefault(owner, {})
-
-    @property
-    def mass_function(self):
-        """casadi.Function: q -> M(q), the mass matrix at given coordinates (built once)."""
-        c = self.cache("model")
-        if "mass" not in c:
-            # M = ∂²T/∂q̇² does not depend on q̇ (T is quadratic in q̇); substitute to be sure
-            M = ca.substitute(self.mass_matrix, self.dq, ca.SX.zeros(self.nq))
-            c["mass"] = ca.Function("mass_matrix", [self.q], [M], ["q"], ["M"])
-        return c["mass"]
-
-    @property
-    def modal_matrices(self):
-        """casadi.Function: q -> (M, K, K_e): the mass matrix, the Hessian of the whole potential
-        V_g + V_e and that of the elastic energy V_e alone, at given coordinates (built once)."""
-        c = self.cache("model")
-        if "modal_matrices" not in c:
-            V = self.gravity_energy + self.elastic_energy
-            M = ca.substitute(self.mass_matrix, self.dq, ca.SX.zeros(self.nq))
-            c["modal_matrices"] = ca.Function(
-                "modal_matrices", [self.q],
-                [M, ca.hessian(V, self.q)[0], ca.hessian(self.elastic_energy, self.q)[0]],
-                ["q"], ["M", "K", "K_e"])
-        return c["modal_matrices"]
-
-    def mass_at(self, q):
-        """The mass matrix M(q) as an ndarray.
-
-        Parameters
-        ----------
-        q : array_like, shape (nq,)
-            Coordinates.
-
-        Returns
-        -------
-        ndarray, shape (nq, nq)
-        """
-        return np.array(self.mass_function(np.asarray(q, dtype=float).ravel()))
-
-    def compose(self, joint, elastic):
-        """Coordinates (or rates) from their joint and elastic parts, in the model's order.
-
-        Parameters
-        ----------
-        joint : array_like, shape (..., n_joints)
-            Joint angles (or rates), one per joint.
-        elastic : array_like, shape (..., nq - n_joints)
-            Elastic coordinates (or rates), in the order of :attr:`elastic_indices`.
-
-        Returns
-        -------
-        ndarray, shape (..., nq)
-        """
-        joint, elastic = np.asarray(joint, dtype=float), np.asarray(elastic, dtype=float)
-        shape = np.broadcast_shapes(joint.shape[:-1], elastic.shape[:-1])
-        out = np.zeros(shape + (self.nq,))
-        out[..., self.joint_indices] = joint
-        out[..., self.elastic_indices] = elastic
-        return out
-
-    def tip_samples(self, x):
-        """Tip positions and elastic tip deflections along a trajectory.
-
-        Parameters
-        ----------
-        x : array_like, shape (N, nx)
-            States, one row per sample.
-
-        Returns
-        -------
-        position : ndarray, shape (N, 2)
-        deflection : ndarray, shape (N,)
-        """
-        x = np.asarray(x, dtype=float).reshape(-1, self.nx)
-        n = x.shape[0]
-        if n == 0:
-            return np.zeros((0, 2)), np.zeros(0)
-        pos, _, defl, _ = self.tip.map(n)(x.T)
-        return np.array(pos).T, np.array(defl).ravel()
-
-    def state(self, q=None, dq=None):
-        """Build a state vector from coordinates and rates (zeros where omitted).
-
-        Parameters
-        ----------
-        q, dq : array_like, optional
-            Coordinates and rates, each of length ``nq``.
-
-        Returns
-        -------
-        ndarray, shape (nx,)
-        """
-        x = np.zeros(self.nx)
-        if q is not None:
-            x[:self.nq] = self._vector(q, self.nq, "q")
-        if dq is not None:
-            x[self.nq:] = self._vector(dq, self.nq, "dq")
-        return x
-
-    def angles_to_q(self, angles):
-        """Coordinates with the given joint angles and zero elastic deflection.
-
-        Parameters
-        ----------
-        angles : float or array_like
-            One joint angle per link (rad); a scalar is accepted for a single link.
-
-        Returns
-        -------
-        ndarray, shape (nq,)
-        """
-        q = np.zeros(self.nq)
-        q[self.joint_indices] = self._vector(angles, self.n_joints, "angles")
-        return q
-
-    @staticmethod
-    def _vector(v, n, what):
-        arr = np.atleast_1d(np.asarray(v, dtype=float)).ravel()
-        if arr.size != n:
-            raise ModelInputError(f"{what} has {arr.size} values; the model needs {n}")
-        if not np.all(np.isfinite(arr)):
-            raise ModelInputError(f"{what} contains NaN or infinite values: {arr.tolist()}")
-        return arr
-
+    # ------------------------------------------------------------ deflected shape
     def deflected_shape(self, x, points=21):
         """World-frame points along every link's deformed centre line.
 
@@ -469,7 +333,7 @@ class FlexibleArmModel:
             One array of (x, y) positions per link, base to tip.
         """
         x = np.asarray(x, dtype=float).ravel()
-        qv = x[:self.nq] if x.size in (self.nq, self.nx) else self._vector(x, self.nq, "x")
+        qv = x[:self.nq] if x.size in (self.nq, self.nx) else vector(x, self.nq, "x", broadcast=False)
         points = int(points)
         if points < 2:
             raise ModelInputError(f"points = {points}: must be an integer >= 2")
@@ -496,36 +360,6 @@ class FlexibleArmModel:
         res = res if isinstance(res, (list, tuple)) else [res]
         return [np.array(r) for r in res]
 
-    # ------------------------------------------------------------------ modes
-    def static_equilibrium(self, angles=None):
-        """Static equilibrium at given joint angles under gravity.
-
-        See :func:`flexarm_ocp.modes.static_equilibrium`.
-        """
-        return _modes.static_equilibrium(self, angles)
-
-    def natural_frequencies(self, clamped=False, angles=None, gravity=True):
-        """Natural frequencies (rad/s, ascending, rigid modes excluded).
-
-        See :func:`flexarm_ocp.modes.modal_analysis` for the parameters.
-        """
-        return _modes.modal_analysis(self, clamped=clamped, angles=angles,
-                                     gravity=gravity).frequencies
-
-    def modal_analysis(self, clamped=False, angles=None, gravity=True):
-        """Natural frequencies and mass-normalised mode shapes.
-
-        See :func:`flexarm_ocp.modes.modal_analysis`.
-        """
-        return _modes.modal_analysis(self, clamped=clamped, angles=angles, gravity=gravity)
-
-    def spinning_frequencies(self, rate, angles=None):
-        """Elastic frequencies while joint 1 spins at ``rate`` (rad/s).
-
-        See :func:`flexarm_ocp.modes.spinning_frequencies`.
-        """
-        return _modes.spinning_frequencies(self, rate, angles)
-
     def __repr__(self):
         extra = ""
         if self.geometric_stiffening:
@@ -542,7 +376,7 @@ def _foreshortening_terms(lm, w, dw):
 
     With s(X) = ½∫₀ˣ w'² dξ accumulated element by element (its value at each element's start
     plus the local ½ w_eᵀ G(x) w_e) and 6 Gauss points per element (exact, see
-    :func:`~flexarm_ocp.fem.element_foreshortening_quadrature`).
+    :func:`~flexarm_ocp.model.fem.element_foreshortening_quadrature`).
 
     Returns
     -------

@@ -16,6 +16,7 @@ import numpy as np
 import scipy.linalg
 
 from ..core.errors import FlexarmError, ModelInputError
+from ..core.validation import vector
 
 
 @dataclass(frozen=True)
@@ -76,9 +77,7 @@ def _equilibrium_solver(model):
         elastic = model.elastic_indices
         z = ca.SX.sym("z", elastic.size)
         th = ca.SX.sym("theta", model.n_joints)
-        q = ca.SX.zeros(model.nq)
-        q[model.joint_indices] = th
-        q[elastic] = z
+        q = model.compose(th, z)
         grad = model.potential_gradient(q)
         G = ca.Function("elastic_balance", [z, th], [grad[elastic]])
         solver = ca.rootfinder("static_equilibrium", "newton", G,
@@ -105,8 +104,8 @@ def static_equilibrium(model, angles=None):
     -------
     Equilibrium
     """
-    angles = np.zeros(model.n_joints) if angles is None else model._vector(
-        angles, model.n_joints, "angles")
+    angles = np.zeros(model.n_joints) if angles is None else vector(
+        angles, model.n_joints, "angles", broadcast=False)
     solver, elastic = _equilibrium_solver(model)
     z = np.array(solver(np.zeros(elastic.size), angles)).ravel()
     q = model.angles_to_q(angles)
@@ -240,7 +239,7 @@ def check_mass_matrix(model, M):
     """Raise a clear error when the mass matrix M is not positive definite.
 
     That happens only with the second-order foreshortening (``geometric_stiffening=True``)
-    for a link without hub inertia under a large static sag (see :mod:`flexarm_ocp.model`).
+    for a link without hub inertia under a large static sag (see :mod:`flexarm_ocp.model.lagrangian`).
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """Direct collocation of a second-order implicit system, solved by IPOPT through CasADi.
 
 The system is M(q) a + f(q, q̇) − B τ = 0 with the accelerations a as algebraic variables
-(DESIGN §6).  Per interval k of length h = T/N the differential state is X = (q, q̇, τ) — the
+(docs/formulation.md §F8).  Per interval k of length h = T/N the differential state is X = (q, q̇, τ) — the
 torque is a state driven by its rate u (piecewise constant), so planned torques are continuous
 and piecewise linear, and ∫τ̇² and torque-rate limits are direct — or X = (q, q̇) with a
 piecewise-constant τ (used for the rigid-arm minimum-time bound, whose optimum is bang-bang).
@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from .derivatives import constraint_jacobian, lagrangian_hessian, objective_gradient
 
 
 def collocation_matrices(degree, scheme):
@@ -103,7 +105,7 @@ class Scales:
 
 @dataclass
 class Settings:
-    """Transcription and objective settings (see :func:`flexarm_ocp.plan.plan`)."""
+    """Transcription and objective settings (see :func:`flexarm_ocp.planning.plan`)."""
 
     intervals: int = 100
     degree: int = 3
@@ -156,6 +158,14 @@ class Transcription:
 
     # ---------------------------------------------------------------- helpers
     def state_scale(self):
+        """Scale of the differential state X = (q, q̇[, τ]), physical = scale × scaled.
+
+        Returns
+        -------
+        ndarray (nxs,)
+            ``scales.q``, ``scales.dq`` and, with the torque as a state, ``scales.tau``
+            stacked; nxs = 2 nq (+ nu).
+        """
         sc = self.scales
         parts = [sc.q, sc.dq] + ([sc.tau] if self.settings.torque_state else [])
         return np.concatenate(parts)
@@ -246,29 +256,37 @@ class Transcription:
         -------
         casadi.Function
             (x, p, lam_f, lam_g) → upper triangle of ∇²(lam_f J + lam_gᵀ g); see
-            :mod:`flexarm_ocp.plan.derivatives`.
+            :mod:`flexarm_ocp.planning.derivatives`.
         """
         if getattr(self, "_hessian", None) is None:
-            from .derivatives import lagrangian_hessian
             self._hessian = lagrangian_hessian(self._interval, self.layout,
                                                self.settings.intervals, self.layout.n,
                                                self.ng)
         return self._hessian
 
     def jacobian(self):
-        """(x, p) → (g, ∂g/∂x), assembled interval by interval (once); see
-        :mod:`flexarm_ocp.plan.derivatives`."""
+        """The constraints and their Jacobian, assembled interval by interval (once).
+
+        Returns
+        -------
+        casadi.Function
+            (x, p) → (g, ∂g/∂x); see :mod:`flexarm_ocp.planning.derivatives`.
+        """
         if getattr(self, "_jacobian", None) is None:
-            from .derivatives import constraint_jacobian
             self._jacobian = constraint_jacobian(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
                 ca.Function("g", [self.w], [self.g]))
         return self._jacobian
 
     def gradient(self):
-        """(x, p) → (f, ∇f), assembled interval by interval (once)."""
+        """The objective and its gradient, assembled interval by interval (once).
+
+        Returns
+        -------
+        casadi.Function
+            (x, p) → (f, ∇f); see :mod:`flexarm_ocp.planning.derivatives`.
+        """
         if getattr(self, "_gradient", None) is None:
-            from .derivatives import objective_gradient
             self._gradient = objective_gradient(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
                 ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]))
@@ -308,7 +326,20 @@ class Transcription:
 
     # ------------------------------------------------------------- unpacking
     def time_grid(self, T):
-        """Times of interval boundaries (N+1,) and of collocation points (N, d)."""
+        """Times of interval boundaries (N+1,) and of collocation points (N, d).
+
+        Parameters
+        ----------
+        T : float
+            Duration of the motion (s).
+
+        Returns
+        -------
+        tb : ndarray (N + 1,)
+            Interval boundaries k T/N (s).
+        tc : ndarray (N, d)
+            Collocation times tb[k] + c_r T/N, r = 1 … d (s).
+        """
         N = self.settings.intervals
         h = T / N
         tb = np.arange(N + 1) * h
@@ -317,6 +348,11 @@ class Transcription:
 
     def unpack(self, wopt):
         """Split a (scaled) solution vector into physical arrays.
+
+        Parameters
+        ----------
+        wopt : array_like (layout.n,)
+            Decision vector in scaled units, e.g. the ``x`` of an IPOPT solution.
 
         Returns
         -------
@@ -336,7 +372,27 @@ class Transcription:
         return {"T": T, "X": X, "Xc": Xc, "A": A, "U": U}
 
     def pack(self, T, X, Xc, A, U):
-        """Inverse of :meth:`unpack`: physical arrays to a scaled decision vector."""
+        """Inverse of :meth:`unpack`: physical arrays to a scaled decision vector.
+
+        Parameters
+        ----------
+        T : float
+            Duration (s).
+        X : array_like (N + 1, nxs)
+            States (q, q̇[, τ]) at the interval boundaries.
+        Xc : array_like (N, d, nxs)
+            States at the collocation points.
+        A : array_like (N, d, nq)
+            Accelerations at the collocation points.
+        U : array_like (N, nu)
+            Piecewise-constant control per interval: the torque rate (N m/s) with the torque
+            as a state, else the torque (N m).
+
+        Returns
+        -------
+        ndarray (layout.n,)
+            The decision vector in scaled units.
+        """
         lay, s = self.layout, self.settings
         N = s.intervals
         w = np.zeros(lay.n)

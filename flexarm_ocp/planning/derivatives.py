@@ -1,7 +1,7 @@
 """Exact derivatives of the collocation NLP (Hessian of the Lagrangian, constraint Jacobian,
 objective gradient), assembled interval by interval.
 
-The NLP of :class:`~flexarm_ocp.plan.collocation.Transcription` is a sum over intervals: the
+The NLP of :class:`~flexarm_ocp.planning.collocation.Transcription` is a sum over intervals: the
 cost and the collocation and dynamics rows of interval k depend only on its own variables
 z_k = (X_k, X^c_k, A_k, U_k, T), and the continuity rows are linear.  So
 
@@ -23,7 +23,20 @@ import scipy.sparse as sp
 
 def interval_indices(layout, k):
     """Global indices of interval k's variables, in the order of the interval function's inputs
-    (X0, vec(Xc), vec(Ac), U, T)."""
+    (X0, vec(Xc), vec(Ac), U, T).
+
+    Parameters
+    ----------
+    layout : Layout
+        Positions of the variables in the decision vector.
+    k : int
+        Interval index, 0 ≤ k < N.
+
+    Returns
+    -------
+    ndarray of int (nxs (d + 1) + nq d + nu + 1,)
+        Indices into the decision vector w.
+    """
     parts = [layout.X[k], layout.Xc[k], layout.A[k], layout.U[k], layout.T]
     return np.concatenate([np.arange(s.start, s.stop) for s in parts])
 

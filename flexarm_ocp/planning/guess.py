@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .collocation import Scales
+from .collocation import Scales, collocation_matrices
 from .systems import quasi_static_fill
 
 
@@ -36,41 +36,61 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     info : dict
         ``tip_ref``: size of the guess's tip deflection (for the tip objective).
     """
-    N, d, n, nq = req.intervals, req.degree, pm.n_joints, pm.nq
+    N, d, nq = req.intervals, req.degree, pm.nq
     h = T / N
     tb = np.arange(N + 1) * h
-    from .collocation import collocation_matrices
     c = collocation_matrices(d, req.scheme)[0]
     tc = tb[:-1, None] + h * c[None, 1:]
     if warm_start is not None and _same_grid(warm_start, req, nq, to_user):
-        # the same grid and coordinates: take the solution's own variables (its accelerations
-        # solve the dynamics; differentiated polynomials would not), mapped in time:
-        # q(t) = q_w(s t) with s = T_w/T, so rates and the torque rate scale by s, accelerations
-        # by s²
-        sol, sc = warm_start._outcome.sol, warm_start.duration / T
-        X, Xc = sol["X"].copy(), sol["Xc"].copy()
-        for Y in (X, Xc):
-            Y[..., nq:2 * nq] *= sc
-        guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] * sc**2, U=sol["U"] * sc)
-        return guess, {"tip_ref": _tip_size(pm, X)}
+        return _warm_same_grid(pm, warm_start, T)
     if warm_start is not None:
-        Tw = warm_start.duration
-        sc = Tw / T
-        Xb, _ = warm_start._plan_state(tb * sc)
-        Xcc, Ac = warm_start._plan_state(tc.ravel() * sc)
-        nw = warm_start._pm.nq
-        if nw != nq or (to_user is not None and not np.array_equal(warm_start._to_user,
-                                                                    to_user)):
-            P = np.linalg.pinv(to_user) @ warm_start._to_user   # warm planning → this one
-            Xb, Xcc = (np.hstack([X[:, :nw] @ P.T, X[:, nw:2 * nw] @ P.T, X[:, 2 * nw:]])
-                       for X in (Xb, Xcc))
-            Ac = Ac @ P.T
-        Xb[:, nq:2 * nq] *= sc   # q(t) = q_w(s t): rates scale by s, accelerations by s²
-        Xcc[:, nq:2 * nq] *= sc
-        Ac = Ac * sc**2
-        U = np.diff(Xb[:, 2 * nq:], axis=0) / h
-        guess = dict(T=T, X=Xb, Xc=Xcc.reshape(N, d, -1), A=Ac.reshape(N, d, nq), U=U)
-        return guess, {"tip_ref": _tip_size(pm, Xb)}
+        return _warm_resampled(pm, warm_start, req, T, tb, tc, to_user)
+    return _quasi_static_guess(pm, rigid, req, T, tb, tc)
+
+
+def _warm_same_grid(pm, warm_start, T):
+    """A warm start's own variables, for the same grid and coordinates, mapped onto [0, T]."""
+    nq = pm.nq
+    # the same grid and coordinates: take the solution's own variables (its accelerations
+    # solve the dynamics; differentiated polynomials would not), mapped in time:
+    # q(t) = q_w(s t) with s = T_w/T, so rates and the torque rate scale by s, accelerations
+    # by s²
+    sol, sc = warm_start._outcome.sol, warm_start.duration / T
+    X, Xc = sol["X"].copy(), sol["Xc"].copy()
+    for Y in (X, Xc):
+        Y[..., nq:2 * nq] *= sc
+    guess = dict(T=T, X=X, Xc=Xc, A=sol["A"] * sc**2, U=sol["U"] * sc)
+    return guess, {"tip_ref": _tip_size(pm, X)}
+
+
+def _warm_resampled(pm, warm_start, req, T, tb, tc, to_user):
+    """A warm start's collocation polynomials resampled onto this grid over [0, T] (through
+    the user coordinates when its planning coordinates differ)."""
+    N, d, nq = req.intervals, req.degree, pm.nq
+    h = T / N
+    Tw = warm_start.duration
+    sc = Tw / T
+    Xb, _ = warm_start._plan_state(tb * sc)
+    Xcc, Ac = warm_start._plan_state(tc.ravel() * sc)
+    nw = warm_start._pm.nq
+    if nw != nq or (to_user is not None and not np.array_equal(warm_start._to_user,
+                                                                to_user)):
+        P = np.linalg.pinv(to_user) @ warm_start._to_user   # warm planning → this one
+        Xb, Xcc = (np.hstack([X[:, :nw] @ P.T, X[:, nw:2 * nw] @ P.T, X[:, 2 * nw:]])
+                   for X in (Xb, Xcc))
+        Ac = Ac @ P.T
+    Xb[:, nq:2 * nq] *= sc   # q(t) = q_w(s t): rates scale by s, accelerations by s²
+    Xcc[:, nq:2 * nq] *= sc
+    Ac = Ac * sc**2
+    U = np.diff(Xb[:, 2 * nq:], axis=0) / h
+    guess = dict(T=T, X=Xb, Xc=Xcc.reshape(N, d, -1), A=Ac.reshape(N, d, nq), U=U)
+    return guess, {"tip_ref": _tip_size(pm, Xb)}
+
+
+def _quasi_static_guess(pm, rigid, req, T, tb, tc):
+    """The rigid plan with its quasi-static deflection and its torques (clipped to the limits)."""
+    N, d, n, nq = req.intervals, req.degree, pm.n_joints, pm.nq
+    h = T / N
     R = rigid.sol
     th_b, dth_b = R["X"][:, :n], R["X"][:, n:2 * n]
     th_c, dth_c = R["Xc"][:, :, :n].reshape(-1, n), R["Xc"][:, :, n:2 * n].reshape(-1, n)
@@ -106,7 +126,28 @@ def flexible_scales(pm, guess, req, T, eq_start):
     Joint angles scale with the move, elastic (modal) coordinates with their quasi-static
     amplitude along the guess (floored at 1e-3 of the largest), rates and accelerations with
     the move's time scale, torques with the torque limits, and each residual row with
-    Σ_j |M_ij| a_j + Σ_j |K_ij| q_j (+ the torque scale on joint rows) at the start.
+    Σ_j |M_ij| a_j + Σ_j |K_ij| q_j (+ the torque scale on joint rows) at the start
+    (docs/formulation.md §F8, Scaling).
+
+    Parameters
+    ----------
+    pm : FlexibleArmModel
+        Planning model (modal coordinates).
+    guess : dict
+        Physical initial guess ``T, X, Xc, A, U`` of :func:`flexible_guess` (torque as a
+        state: X (N + 1, 2 nq + n_joints), Xc (N, d, 2 nq + n_joints), A (N, d, nq)).
+    req : Request
+        The request (start and goal angles, torque limits).
+    T : float
+        Duration of the guess (s); sets the time scale ω = 2π/T and the duration scale.
+    eq_start : Equilibrium
+        Static equilibrium at the start angles (its ``q`` is included in the coordinate
+        sizes and is where M and K are evaluated).
+
+    Returns
+    -------
+    Scales
+        Scales of q, q̇, a, τ, the torque rate u (4 τ̄/T), the residual rows and T.
     """
     nq, n = pm.nq, pm.n_joints
     j = pm.joint_indices
@@ -136,7 +177,7 @@ def flexible_scales(pm, guess, req, T, eq_start):
 
 def _same_grid(warm_start, req, nq, to_user):
     """Whether a warm start was solved on this collocation grid in these coordinates."""
-    o, r = getattr(warm_start, "_outcome", None), getattr(warm_start, "request", None)
+    o, r = warm_start._outcome, warm_start.request
     if o is None or r is None or warm_start._pm.nq != nq:
         return False
     if to_user is not None and not np.array_equal(warm_start._to_user, to_user):
@@ -148,5 +189,5 @@ def _same_grid(warm_start, req, nq, to_user):
 def _tip_size(pm, X):
     """Largest |tip deflection| over the rows of X (each starting with q)."""
     nq = pm.nq
-    tip = [float(pm.tip(np.concatenate([x[:nq], np.zeros(nq)]))[2]) for x in X]
+    _, tip = pm.tip_samples(np.hstack([X[:, :nq], np.zeros((len(X), nq))]))
     return float(np.max(np.abs(tip)))

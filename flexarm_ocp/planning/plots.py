@@ -28,7 +28,7 @@ def plot_plan(plan, path=None):
     for i, col in enumerate(j):
         ax[0].plot(t, np.degrees(x[:, col]), label=f"θ{i + 1} plan")
         ax[1].plot(t, tau[:, i], label=f"τ{i + 1} plan")
-    rb = getattr(plan, "rigid_plan", None)
+    rb = plan.rigid_plan
     if rb is not None:
         for i in range(len(j)):
             ax[1].plot(rb["t_knots"], rb["tau_knots"][:, i], "--", label=f"τ{i + 1} rigid plan")

@@ -1,14 +1,21 @@
 """``PlanResult``: the planned trajectory, its solver statistics and its verification."""
 from __future__ import annotations
 
+import json
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..io.files import atomic_path
 from ..io.trajectory_csv import write_trajectory_csv
+from ..model.lagrangian import FlexibleArmModel
 from .collocation import collocation_matrices
-from .verify import fine_model, replay
+from .plots import plot_plan
+from .request import Request
+from .rigid import rigid_baseline
+from .solve import Outcome
+from .verify import Replay, fine_model, replay
 
 
 def _lagrange_weights(c, tau):
@@ -27,6 +34,7 @@ def _lagrange_weights(c, tau):
     return L, dL
 
 
+@dataclass(eq=False, repr=False)   # identity comparison (arrays inside); __repr__ below
 class PlanResult:
     """A planned rest-to-rest motion.
 
@@ -41,7 +49,11 @@ class PlanResult:
     iterations : int
     build_time, solve_time : float
         Seconds to build the NLP (including the IPOPT set-up) and to solve it.
+    total_time : float
+        Seconds of the whole :func:`~flexarm_ocp.planning.plan` call (with verification).
     objective : float
+    max_violation : float
+        Largest constraint violation at the returned point.
     duration : float
         T (s).
     t : ndarray (K,)
@@ -52,6 +64,16 @@ class PlanResult:
         Torques (N m) — continuous and piecewise linear between interval boundaries.
     t_knots, tau_knots : ndarray
         Interval boundaries and the torque there (exact description of the torque).
+    model : FlexibleArmModel
+        The user's model.
+    request : Request
+        The validated request (goal, start, limits, grid, weights).
+    weights : dict
+        The objective weights used.
+    replay_hold : float
+        Seconds of replay after the motion.
+    constrained_coordinates : list of int
+        Planning coordinates whose terminal rest is constrained (the resolved modes).
     rigid_min_time : float or None
         Minimum time of the rigid arm for the same torque limits (a bound, s).
     shortest_found : float or None
@@ -64,46 +86,100 @@ class PlanResult:
         Replay joint-angle error (rad) and tip position error at T (m).
     replay, rigid_replay : Replay or None
         Verification details, with the simulations.
+    rigid_plan : dict or None
+        The rigid arm's plan of the same move (see :func:`.rigid.rigid_baseline`), when a
+        baseline was asked for.
+    verification_model : FlexibleArmModel or None
+        The model of the replay.
+    verification_note : str
+        Empty, or why the replay model differs from the usual one (stiffening off).
     """
 
-    def __init__(self):
-        self.replay = self.rigid_replay = None
-        self.residual_vibration = self.rigid_residual_vibration = None
-        self.tracking_error = self.final_tip_error = None
+    success: bool = False
+    status: str = ""
+    message: str = ""
+    iterations: int = 0
+    build_time: float = 0.0
+    solve_time: float = 0.0
+    total_time: float = 0.0
+    objective: float = np.nan
+    max_violation: float = np.nan
+    duration: float = np.nan
+    t: np.ndarray | None = None
+    x: np.ndarray | None = None
+    tau: np.ndarray | None = None
+    t_knots: np.ndarray | None = None
+    tau_knots: np.ndarray | None = None
+    model: FlexibleArmModel | None = None
+    request: Request | None = None
+    weights: dict = field(default_factory=dict)
+    replay_hold: float = 3.0
+    constrained_coordinates: list = field(default_factory=list)
+    rigid_min_time: float | None = None
+    shortest_found: float | None = None
+    residual_vibration: float | None = None
+    rigid_residual_vibration: float | None = None
+    tracking_error: float | None = None
+    final_tip_error: float | None = None
+    replay: Replay | None = None
+    rigid_replay: Replay | None = None
+    rigid_plan: dict | None = None
+    verification_model: FlexibleArmModel | None = None
+    verification_note: str = ""
+    # planning model, its map to the user's coordinates, the solve, the collocation points
+    _pm: FlexibleArmModel | None = None
+    _to_user: np.ndarray | None = None
+    _outcome: Outcome | None = None
+    _c: np.ndarray | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def build(cls, model, pm, to_user, req, out, rigid, T_min, constrained, eq_goal,
-              verify, baseline, weights, replay_hold, total_start):
-        """Assemble the result of a solve (see :func:`flexarm_ocp.plan.plan`)."""
-        self = cls()
-        self.model, self._pm, self._to_user, self._outcome = model, pm, to_user, out
-        self.request, self.weights = req, weights
-        self.replay_hold = float(replay_hold)
-        self.success = bool(out.success)
-        self.status = out.status
-        self.iterations = out.iterations
-        self.build_time, self.solve_time = out.build_time, out.solve_time
-        self.objective = out.objective
-        self.max_violation = out.max_violation
-        self.rigid_min_time = T_min
-        self.constrained_coordinates = constrained
+    def build(cls, model, pm, to_user, req, out, T_min, constrained, verify, baseline,
+              total_start):
+        """Assemble the result of a solve (see :func:`flexarm_ocp.planning.plan`).
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The user's model.
+        pm : FlexibleArmModel
+            The planning model (modal coordinates).
+        to_user : ndarray (model.nq, pm.nq)
+            Planning → user coordinates.
+        req : Request
+            The validated request.
+        out : Outcome
+            The flexible solve.
+        T_min : float or None
+            The rigid-arm minimum time.
+        constrained : list of int
+            Terminally constrained planning coordinates.
+        verify, baseline : bool
+            Replay the plan (and the rigid arm's plan) on the verification model.
+        total_start : float
+            ``time.perf_counter()`` at the start of the planning call.
+
+        Returns
+        -------
+        PlanResult
+        """
         sol = out.sol
-        self.duration = T = sol["T"]
-        tr = out.transcription
-        self._c = collocation_matrices(req.degree, req.scheme)[0]
+        T = sol["T"]
         nq = pm.nq
-        tb, tc = tr.time_grid(T)
-        self.t_knots = tb
-        self.tau_knots = sol["X"][:, 2 * nq:]
+        tb, tc = out.transcription.time_grid(T)
         t_all = np.concatenate([tb, tc.ravel()])
         X_all = np.vstack([sol["X"], sol["Xc"].reshape(-1, sol["X"].shape[1])])
         t_all, idx = np.unique(np.round(t_all, 12), return_index=True)
         X_all = X_all[idx]
-        self.t = t_all
+        self = cls(success=bool(out.success), status=out.status, iterations=out.iterations,
+                   build_time=out.build_time, solve_time=out.solve_time,
+                   objective=out.objective, max_violation=out.max_violation, duration=T,
+                   t=t_all, tau=X_all[:, 2 * nq:], t_knots=tb, tau_knots=sol["X"][:, 2 * nq:],
+                   model=model, request=req, weights=req.weights,
+                   replay_hold=float(req.replay_hold), constrained_coordinates=constrained,
+                   rigid_min_time=T_min, _pm=pm, _to_user=to_user, _outcome=out,
+                   _c=collocation_matrices(req.degree, req.scheme)[0])
         self.x = self._user_state(X_all[:, :2 * nq])
-        self.tau = X_all[:, 2 * nq:]
-        self.rigid = rigid
         if self.success:
             self.message = (f"converged in {self.iterations} iterations "
                             f"({self.solve_time:.2f} s): duration {T:.4g} s, "
@@ -114,6 +190,21 @@ class PlanResult:
             self._verify(baseline)
         self.total_time = time.perf_counter() - total_start
         return self
+
+    def note_shortest_found(self, duration, search_time):
+        """Record the free-time plan's duration after an infeasible fixed-duration solve.
+
+        Parameters
+        ----------
+        duration : float
+            Duration of the free-time plan of the same move on the same grid (s).
+        search_time : float
+            Seconds the free-time plan took (named in the message).
+        """
+        self.shortest_found = duration
+        self.message += (f"; with free time the shortest plan found on this grid takes "
+                         f"{duration:.4g} s (found in {search_time:.1f} s; "
+                         "a local optimum, so a slightly shorter plan may exist)")
 
     @staticmethod
     def _failure_message(out, req, T_min):
@@ -179,7 +270,18 @@ class PlanResult:
         return self._user_state(X[:, :2 * nq]), X[:, 2 * nq:]
 
     def angles_at(self, t):
-        """Planned joint angles at time t (rad)."""
+        """Planned joint angles at time t (rad).
+
+        Parameters
+        ----------
+        t : float
+            Time (s), clipped to [0, T].
+
+        Returns
+        -------
+        ndarray (n_joints,)
+            Joint angles (rad).
+        """
         x, _ = self.sample([t])
         return x[0, self.model.joint_indices]
 
@@ -195,7 +297,6 @@ class PlanResult:
         self.tracking_error = self.replay.tracking_error
         self.final_tip_error = self.replay.final_tip_error
         if baseline:
-            from .planner import rigid_baseline
             rb = rigid_baseline(self._pm, req, self.duration, self.weights)
             self.rigid_plan = rb
             if rb is not None:
@@ -213,7 +314,14 @@ class PlanResult:
 
     # -------------------------------------------------------------------- I/O
     def summary(self):
-        """The figures of the plan as a JSON-ready dict (keys of ``flexarm plan --json``)."""
+        """The figures of the plan as a JSON-ready dict (keys of ``flexarm plan --json``).
+
+        Returns
+        -------
+        dict
+            Status, iterations, times, duration, peak torque, verification figures (None
+            where not computed or not finite), objective, message and the verification note.
+        """
         def f(v):
             return None if v is None or not np.isfinite(v) else float(v)
         return {"status": self.status, "success": self.success,
@@ -226,27 +334,56 @@ class PlanResult:
                 "tracking_error_rad": f(self.tracking_error),
                 "final_tip_error_m": f(self.final_tip_error),
                 "rigid_min_time_s": f(self.rigid_min_time),
-                "shortest_found_s": f(getattr(self, "shortest_found", None)),
+                "shortest_found_s": f(self.shortest_found),
                 "objective": f(self.objective), "message": self.message,
                 "verification": (None if self.replay is None else
-                                 getattr(self, "verification_note", "") or
+                                 self.verification_note or
                                  "replayed on twice the elements with geometric stiffening")}
 
     def fine_grid(self, dt=None):
-        """Times, states and torques sampled every ``dt`` (default T/1000)."""
+        """Times, states and torques sampled every ``dt`` (default T/1000).
+
+        Parameters
+        ----------
+        dt : float, optional
+            Sampling step (s); rounded so that the samples span [0, T] evenly.
+
+        Returns
+        -------
+        t : ndarray (K,)
+            Times (s), from 0 to T.
+        x : ndarray (K, nx)
+            States in the user's model coordinates.
+        tau : ndarray (K, n_joints)
+            Joint torques (N m).
+        """
         dt = dt or self.duration / 1000
         t = np.linspace(0.0, self.duration, int(round(self.duration / dt)) + 1)
         x, tau = self.sample(t)
         return t, x, tau
 
     def to_csv(self, path, dt=None):
-        """Write the plan on a fine grid as CSV (columns of DESIGN §4), atomically."""
+        """Write the plan on a fine grid as CSV (columns of docs/conventions.md §C4), atomically.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The CSV file.
+        dt : float, optional
+            Sampling step (s), default T/1000 (see :meth:`fine_grid`).
+        """
         t, x, tau = self.fine_grid(dt)
         write_trajectory_csv(path, t, x, tau, self.model)
 
     def to_npz(self, path):
-        """Write the plan (grid, states, torques, knots and figures) as NPZ, atomically."""
-        import json
+        """Write the plan (grid, states, torques, knots and figures) as NPZ, atomically.
+
+        Parameters
+        ----------
+        path : str or path-like
+            The ``.npz`` file; arrays ``t, x, tau, t_knots, tau_knots, state_names`` and the
+            JSON of :meth:`summary` as ``summary``.
+        """
         with atomic_path(path) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(fh, t=self.t, x=self.x, tau=self.tau, t_knots=self.t_knots,
@@ -256,11 +393,15 @@ class PlanResult:
     def plot(self, path=None):
         """Joint angles, torques and tip deflection, with the rigid plan's replay for comparison.
 
+        Parameters
+        ----------
+        path : str, optional
+            Save the figure there (atomically) when given.
+
         Returns
         -------
         matplotlib.figure.Figure
         """
-        from .plots import plot_plan
         return plot_plan(self, path)
 
     def __repr__(self):

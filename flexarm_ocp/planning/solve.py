@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -68,24 +68,82 @@ class Outcome:
     max_violation: float
 
 
-def solve(tr, start_state, end_fixed, state_lo, state_hi, u_lo, u_hi, T_bounds, guess,
-          warm=None, progress=None, max_iter=1000, build_time=0.0):
+@dataclass
+class Bounds:
+    """Fixed ends and bounds of one transcription's variables (physical units).
+
+    Attributes
+    ----------
+    start : ndarray (nxs,)
+        Fixed initial state.
+    end : dict
+        {index: value} of final-state entries to fix; the others are free within the bounds.
+    lo, hi : ndarray (nxs,)
+        Path bounds of the state.
+    u_lo, u_hi : ndarray (nu,)
+        Bounds of the piecewise-constant input (torque rate, or torque).
+    T : (float, float)
+        Duration bounds; equal values fix the duration.
+    constrained : list of int
+        Coordinates whose terminal rest is constrained (reported with the plan).
+    """
+
+    start: np.ndarray
+    end: dict
+    lo: np.ndarray
+    hi: np.ndarray
+    u_lo: np.ndarray
+    u_hi: np.ndarray
+    T: tuple
+    constrained: list = field(default_factory=list)
+
+
+def variable_bounds(tr, bounds):
+    """Scaled lower and upper bounds of every decision variable of a transcription.
+
+    Parameters
+    ----------
+    tr : Transcription
+        The NLP.
+    bounds : Bounds
+        Ends and bounds in physical units.
+
+    Returns
+    -------
+    lbx, ubx : ndarray (n,)
+    """
+    lay, s = tr.layout, tr.settings
+    xs = tr.state_scale()
+    us = tr.scales.u if s.torque_state else tr.scales.tau
+    lbx = np.full(lay.n, -np.inf)
+    ubx = np.full(lay.n, np.inf)
+    for i, sl in enumerate(lay.X):
+        lo, hi = bounds.lo / xs, bounds.hi / xs
+        if i == 0:
+            lo = hi = bounds.start / xs
+        elif i == len(lay.X) - 1:
+            lo, hi = lo.copy(), hi.copy()
+            for k, v in bounds.end.items():
+                lo[k] = hi[k] = v / xs[k]
+        lbx[sl], ubx[sl] = lo, hi
+    for sl in lay.Xc:
+        lbx[sl] = np.tile(bounds.lo / xs, s.degree)
+        ubx[sl] = np.tile(bounds.hi / xs, s.degree)
+    for sl in lay.U:
+        lbx[sl], ubx[sl] = bounds.u_lo / us, bounds.u_hi / us
+    lbx[lay.T], ubx[lay.T] = bounds.T[0] / tr.scales.T, bounds.T[1] / tr.scales.T
+    return lbx, ubx
+
+
+def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time=0.0):
     """Solve the transcription with IPOPT.
 
     Parameters
     ----------
     tr : Transcription
         The NLP.
-    start_state : ndarray (nxs,)
-        Fixed initial state (physical).
-    end_fixed : dict
-        {index: value} of final-state entries to fix (physical); others free within bounds.
-    state_lo, state_hi : ndarray (nxs,)
-        Path bounds of the state (physical).
-    u_lo, u_hi : ndarray (nu,)
-        Bounds of the piecewise-constant input (torque rate, or torque).
-    T_bounds : (float, float)
-        Duration bounds; equal values fix the duration.
+    bounds : Bounds
+        Fixed ends, path, input and duration bounds (physical).
     guess : dict
         Physical initial guess (``T, X, Xc, A, U`` as in :meth:`Transcription.unpack`).
     warm : Outcome, optional
@@ -102,26 +160,8 @@ def solve(tr, start_state, end_fixed, state_lo, state_hi, u_lo, u_hi, T_bounds, 
     Outcome
     """
     t0 = time.perf_counter()
-    lay, s = tr.layout, tr.settings
-    xs = tr.state_scale()
-    us = tr.scales.u if s.torque_state else tr.scales.tau
-    lbx = np.full(lay.n, -np.inf)
-    ubx = np.full(lay.n, np.inf)
-    for i, sl in enumerate(lay.X):
-        lo, hi = state_lo / xs, state_hi / xs
-        if i == 0:
-            lo = hi = start_state / xs
-        elif i == len(lay.X) - 1:
-            lo, hi = lo.copy(), hi.copy()
-            for k, v in end_fixed.items():
-                lo[k] = hi[k] = v / xs[k]
-        lbx[sl], ubx[sl] = lo, hi
-    for sl in lay.Xc:
-        lbx[sl] = np.tile(state_lo / xs, s.degree)
-        ubx[sl] = np.tile(state_hi / xs, s.degree)
-    for sl in lay.U:
-        lbx[sl], ubx[sl] = u_lo / us, u_hi / us
-    lbx[lay.T], ubx[lay.T] = T_bounds[0] / tr.scales.T, T_bounds[1] / tr.scales.T
+    lay = tr.layout
+    lbx, ubx = variable_bounds(tr, bounds)
     lbg = np.zeros(tr.ng)
     ubg = np.zeros(tr.ng)
     w0 = np.clip(tr.pack(**guess), lbx, ubx)

@@ -1,7 +1,7 @@
 """The dynamics the planner transcribes: the flexible arm (in modal coordinates) and its rigid twin.
 
 Planning coordinates.  A full nodal model is planned in the complete basis of each link's
-clamped modes (an exact change of variables, see :mod:`flexarm_ocp.reduction`): the modal
+clamped modes (an exact change of variables, see :mod:`flexarm_ocp.model.reduction`): the modal
 amplitudes are mutually orthogonal and each has its own natural size, so the terminal-rest
 conditions and the scaling are well conditioned, and the stiff modes that the collocation grid
 cannot resolve can be left out of the terminal constraints (they respond quasi-statically).
@@ -16,13 +16,30 @@ import casadi as ca
 import numpy as np
 
 from ..model.lagrangian import FlexibleArmModel
+from ..model.reduction import clamped_link_modes, outboard_load
 from .collocation import System
 
 
 def resolved_modes(model, h, limit=np.pi, minimum=1):
     """Per link, the clamped modes the grid can carry: ω_k h ≤ ``limit``, at least ``minimum``
-    (or all the link has)."""
-    from ..model.reduction import clamped_link_modes, outboard_load
+    (or all the link has).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The user's (nodal) model.
+    h : float
+        Interval length of the collocation grid (s).
+    limit : float, optional
+        Largest ω_k h kept.
+    minimum : int, optional
+        Modes kept per link whatever their frequency.
+
+    Returns
+    -------
+    list of int
+        Mode count per link.
+    """
     counts = []
     for i, lm in enumerate(model.full_links):
         omega, _ = clamped_link_modes(lm, outboard_load(model.arm, i))
@@ -40,7 +57,7 @@ def planning_model(model, plan_modes="auto", h=None):
     plan_modes : "auto", "all" or int
         A reduced user model is planned as it is.  Otherwise "auto" keeps, per link, the
         clamped modes (of the user's finite-element discretisation) that the grid resolves,
-        ω_k h ≤ π/2 — the others cannot be represented by the collocation polynomials and
+        ω_k h ≤ π — the others cannot be represented by the collocation polynomials and
         respond quasi-statically with amplitudes ~1/ω_k²; "all" keeps every mode (the full
         model in an exact change of variables); an int keeps that many per link.  "auto"
         keeps the modes with ω_k h ≤ π (at least one per link) — the same modes the terminal
@@ -76,7 +93,19 @@ def planning_model(model, plan_modes="auto", h=None):
 
 
 def flexible_system(model):
-    """Collocation view of a flexible model: residual (q, dq, a, tau) and tip deflection."""
+    """Collocation view of a flexible model: residual (q, dq, a, tau) and tip deflection.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model to transcribe (the planning model, in modal coordinates).
+
+    Returns
+    -------
+    System
+        ``residual`` (q, q̇, a, τ) → M(q) a + f(q, q̇) − B τ, shape (nq,); ``tip`` q → the
+        tip's elastic deflection (m), evaluated at q̇ = 0.
+    """
     q, dq = ca.SX.sym("q", model.nq), ca.SX.sym("dq", model.nq)
     a, tau = ca.SX.sym("a", model.nq), ca.SX.sym("tau", model.n_joints)
     r = model.implicit_dynamics(ca.vertcat(q, dq), a, tau)
@@ -87,21 +116,43 @@ def flexible_system(model):
 
 
 def rigid_system(model):
-    """Collocation view of the rigid twin: joint rows with the elastic coordinates at zero."""
+    """Collocation view of the rigid twin: joint rows with the elastic coordinates at zero.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The flexible model whose rigid twin is wanted.
+
+    Returns
+    -------
+    System
+        nq = nu = n_joints; ``residual`` (θ, θ̇, θ̈, τ) → the joint rows of the flexible
+        residual at w = ẇ = ẅ = 0, shape (n_joints,); no ``tip``.
+    """
     n = model.n_joints
     th, dth = ca.SX.sym("q", n), ca.SX.sym("dq", n)
     ath, tau = ca.SX.sym("a", n), ca.SX.sym("tau", n)
     j = model.joint_indices
-    q = ca.SX.zeros(model.nq)
-    dq = ca.SX.zeros(model.nq)
-    a = ca.SX.zeros(model.nq)
-    q[j], dq[j], a[j] = th, dth, ath
+    q, dq, a = model.compose(th), model.compose(dth), model.compose(ath)
     r = model.implicit_dynamics(ca.vertcat(q, dq), a, tau)[j]
     return System(nq=n, nu=n, residual=ca.Function("rigid_residual", [th, dth, ath, tau], [r]))
 
 
 def rigid_inertia(model, angles):
-    """Rigid-arm mass matrix M_θθ at given joint angles (elastic coordinates zero)."""
+    """Rigid-arm mass matrix M_θθ at given joint angles (elastic coordinates zero).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    angles : float or array_like (n_joints,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    ndarray (n_joints, n_joints)
+        The joint block of M(q) (kg m²).
+    """
     M = model.mass_at(model.angles_to_q(angles))
     j = model.joint_indices
     return M[np.ix_(j, j)]
@@ -132,10 +183,7 @@ def quasi_static_fill(model, theta, dtheta, atheta, times):
     el = model.elastic_indices
     z = ca.SX.sym("z", el.size)
     th, dth, ath = (ca.SX.sym(n, model.n_joints) for n in ("th", "dth", "ath"))
-    q = ca.SX.zeros(model.nq)
-    dq = ca.SX.zeros(model.nq)
-    a = ca.SX.zeros(model.nq)
-    q[j], q[el], dq[j], a[j] = th, z, dth, ath
+    q, dq, a = model.compose(th, z), model.compose(dth), model.compose(ath)
     r = model.implicit_dynamics(ca.vertcat(q, dq), a, ca.DM.zeros(model.n_joints))
     G = ca.Function("qs", [z, ca.vertcat(th, dth, ath)], [r[el]])
     rf = ca.rootfinder("qs_solve", "newton", G, {"abstol": 1e-10, "error_on_fail": False})

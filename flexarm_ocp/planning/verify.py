@@ -21,13 +21,32 @@ import numpy as np
 import scipy.linalg
 
 from ..model.lagrangian import FlexibleArmModel
+from ..simulation.driver import simulate
+from ..simulation.results import SimulationResult
 
 
 @dataclass
 class Replay:
-    """Result of replaying one plan."""
+    """Result of replaying one plan.
 
-    simulation: object            # SimulationResult over [0, T + hold]
+    Attributes
+    ----------
+    simulation : SimulationResult
+        The replay over [0, T + hold] (over [0, T] when the joints are locked after T).
+    residual_vibration, tracking_error, final_tip_error : float
+        The figures of the module docstring (m, rad, m); residual vibration inf when the
+        replay failed.
+    hold_mode : str
+        "torque" or "locked joints".
+    success : bool
+        The replay ran to its end.
+    message : str
+        The simulation's message.
+    hold_trace : (ndarray, ndarray) or None
+        (t, tip − static) after T when the joints are locked.
+    """
+
+    simulation: SimulationResult  # over [0, T + hold]
     residual_vibration: float
     tracking_error: float
     final_tip_error: float
@@ -46,6 +65,14 @@ def fine_model(model, start=None):
     quartic terms are what keeps T positive there).  Then the finer model without stiffening
     is used, and ``note`` says so.
 
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The user's model; its arm is rebuilt with twice the elements per link.
+    start : array_like (n_joints,), optional
+        Start joint angles (rad), default zeros; M(q) is checked at the static equilibrium
+        there.
+
     Returns
     -------
     model : FlexibleArmModel
@@ -60,6 +87,18 @@ def fine_model(model, start=None):
         return fine, ""
     return (FlexibleArmModel(arm), "stiffening off in the replay: the second-order "
             "stiffening terms make M(q) indefinite at this sagged start")
+
+
+def _simulate(*args, **kw):
+    """The replay's simulation: fixed-step Rosenbrock, CVODES if that fails."""
+    # fixed-step L-stable Rosenbrock at 1 ms: the stiff finite-element modes are damped
+    # numerically instead of resolved, the modes that vibrate visibly (ω h < 0.3) are
+    # integrated to better than 1e-4 — 15x faster than CVODES at rtol 1e-6 on 16 elements;
+    # if the fixed step fails (large, fast elastic motion), CVODES at rtol 1e-6 decides
+    res = simulate(*args, method="rosenbrock", step_size=1e-3, **kw)
+    if not res.success:
+        res = simulate(*args, method="cvodes", rtol=1e-6, atol=1e-9, **kw)
+    return res
 
 
 def _unstable_under_constant_torque(model, q_eq):
@@ -90,17 +129,6 @@ def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_
     -------
     Replay
     """
-    from ..simulation.driver import simulate as _simulate
-
-    def simulate(*args, **kw):
-        # fixed-step L-stable Rosenbrock at 1 ms: the stiff finite-element modes are damped
-        # numerically instead of resolved, the modes that vibrate visibly (ω h < 0.3) are
-        # integrated to better than 1e-4 — 15x faster than CVODES at rtol 1e-6 on 16 elements;
-        # if the fixed step fails (large, fast elastic motion), CVODES at rtol 1e-6 decides
-        res = _simulate(*args, method="rosenbrock", step_size=1e-3, **kw)
-        if not res.success:
-            res = _simulate(*args, method="cvodes", rtol=1e-6, atol=1e-9, **kw)
-        return res
     T = float(t_knots[-1])
     dt = output_dt or min(2e-3, T / 1000)
     eq_g = fine.static_equilibrium(goal)
@@ -111,10 +139,10 @@ def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_
     lock = _unstable_under_constant_torque(fine, eq_g.q)
     hold_trace = None
     if not lock:
-        sim = simulate(fine, T + hold, x0=start, torque=(times, vals), hold="linear",
+        sim = _simulate(fine, T + hold, x0=start, torque=(times, vals), hold="linear",
                        output_dt=dt)
     else:
-        sim = simulate(fine, T, x0=start, torque=(times, vals), hold="linear", output_dt=dt)
+        sim = _simulate(fine, T, x0=start, torque=(times, vals), hold="linear", output_dt=dt)
         if sim.success:
             hold_trace = _locked_free_vibration(fine, sim.x[-1], eq_g, hold, dt)
     t = sim.t
@@ -134,7 +162,7 @@ def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_
     return Replay(simulation=sim, residual_vibration=resid if ok else np.inf,
                   tracking_error=tracking, final_tip_error=final_err,
                   hold_mode="locked joints" if lock else "torque", success=ok,
-                  message=getattr(sim, "message", ""), hold_trace=hold_trace)
+                  message=sim.message, hold_trace=hold_trace)
 
 
 def _locked_free_vibration(fine, xT, eq_g, hold, dt):
@@ -171,16 +199,3 @@ def _locked_free_vibration(fine, xT, eq_g, hold, dt):
     tip = (np.cos(np.outer(t, w)) * eta + np.sin(np.outer(t, w)) * deta / w) @ cphi
     return t, tip
 
-
-def _concatenate(first, second, T):
-    """Join two simulation results end to end (the second starting at T)."""
-    from ..simulation.results import SimulationResult
-    return SimulationResult(
-        np.concatenate([first.t, second.t[1:] + T]), np.vstack([first.x, second.x[1:]]),
-        np.vstack([first.tau, second.tau[1:]]),
-        np.vstack([first.tip_position, second.tip_position[1:]]),
-        np.concatenate([first.tip_deflection, second.tip_deflection[1:]]),
-        np.vstack([first.energies, second.energies[1:]]), first.state_names,
-        first.input_names, first.joint_indices, success=second.success,
-        message=second.message, wall_time=first.wall_time + second.wall_time,
-        steps=first.steps + second.steps, model=first.model)

@@ -1,9 +1,10 @@
 """The simulation layer: :func:`simulate` and what it returns (docs/architecture.md §A2).
 
 :mod:`.driver` checks the request and dispatches it by input mode; :mod:`.inputs` parses the
-inputs (initial state, torque samples, joint motion, callables); the integrators (:mod:`.integrators`,
-:mod:`.radau`) march the equations; :mod:`.results` holds :class:`SimulationResult`;
-:mod:`.plots` draws it; :mod:`.profiles` has ready-made joint motions.
+inputs (initial state, torque samples, joint motion, callables); the integrators
+(:mod:`.integrators`, :mod:`.radau`) march the equations chunk by chunk (:mod:`.marching`);
+:mod:`.results` holds :class:`SimulationResult`; :mod:`.plots` draws it; :mod:`.profiles` has
+ready-made joint motions.
 """
 from . import profiles
 from .driver import METHODS, simulate

@@ -130,7 +130,7 @@ def animate(res, path, fps=30, points=21, max_frames=300):
     ModelInputError
         For another suffix, or an MP4 without ffmpeg.
     """
-    from matplotlib import animation
+    from matplotlib import animation  # here: only animate() needs the movie writers
 
     model = res._need_model("animate")
     suffix = os.path.splitext(os.fspath(path))[1].lower()

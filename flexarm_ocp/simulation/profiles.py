@@ -1,6 +1,8 @@
 """Ready-made prescribed joint motions for ``simulate(..., joint_motion=...)``."""
 from __future__ import annotations
 
+import casadi as ca
+
 
 def spin_up(rate, ramp_time, casadi=False):
     """Smooth spin-up of joint 1 to a constant rate.
@@ -25,7 +27,6 @@ def spin_up(rate, ramp_time, casadi=False):
     """
     om, tr = float(rate), float(ramp_time)
     if casadi:
-        import casadi as ca
         t = ca.SX.sym("t")
         s = t / tr
         ramp = ca.vertcat(om * tr * (s**3 - s**4 / 2), om * (3 * s**2 - 2 * s**3),

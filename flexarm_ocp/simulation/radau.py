@@ -1,4 +1,5 @@
-"""Fixed-step Radau IIA integration of M(q) q̈ + f(q, q̇) = B τ as one CasADi graph.
+"""Fixed-step Radau IIA integration of M(q) q̈ + f(q, q̇) = B τ as one CasADi graph
+(docs/formulation.md §F9).
 
 The three-stage Radau IIA collocation method (order 5, L-stable, stiffly accurate; Hairer &
 Wanner, *Solving ODEs II*, §IV.5) is written for the second-order system directly, in the
@@ -24,6 +25,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..core.errors import ModelInputError
+from ..core.validation import one_line
+from ..numerics.compiling import compile_function
 from ..numerics.factorization import cholesky_solve, complex_lu_functions, lu_functions
 
 _S6 = np.sqrt(6.0)
@@ -242,9 +246,10 @@ def arm_functions(model, kind, limits=None, motion=None):
 
 
 def march_function(prepare, step, n, n_joints, K, n_sub, n_groups=1):
-    """(x0, u) -> (xf, newton) over K output intervals, in :mod:`flexarm_ocp.simulate`'s
-    chunk layout: column j of u is [h_j, c, τ0, σ] and interval j is [c + h_j j, c + h_j (j+1)]
-    (h_j = 0: padding, the state is kept).
+    """(x0, u) -> (xf, newton) over K output intervals, in the chunk layout of
+    :func:`flexarm_ocp.simulation.marching.march_chunks`: column j of u is
+    [h_j, c, τ0, σ] and interval j is [c + h_j j, c + h_j (j+1)] (h_j = 0: padding, the state
+    is kept).
 
     Parameters
     ----------
@@ -276,7 +281,7 @@ NEWTON_LIMIT = 1e-4
 
 def simulate_march(model, kind, K, n_sub, limits=None, motion=None, compiled=False,
                    cache=None, n_groups=1):
-    """The march function :mod:`flexarm_ocp.simulate` calls for ``method='radau'``.
+    """The march function :class:`~flexarm_ocp.simulation.integrators.RadauMarch` calls.
 
     Parameters
     ----------
@@ -291,7 +296,7 @@ def simulate_march(model, kind, K, n_sub, limits=None, motion=None, compiled=Fal
     motion : object, optional
         Joint motion with a ``fn`` attribute (casadi.Function of t), for kind 'joint'.
     compiled : bool, optional
-        Compile the step and the factorization to C (:mod:`flexarm_ocp.compiled`).
+        Compile the step and the factorization to C (:mod:`flexarm_ocp.numerics.compiling`).
     cache : dict, optional
         Where the step and factorization functions are kept between calls.
 
@@ -307,7 +312,6 @@ def simulate_march(model, kind, K, n_sub, limits=None, motion=None, compiled=Fal
                                            None if motion is None else motion.fn)
         prep, step = prepare_function(parts, acc, n), step_function(res, n, N_NEWTON)
         if compiled:
-            from ..numerics.compiling import compile_function
             prep = compile_function(prep, jacobian=False)
             step = compile_function(step, jacobian=False)
         cache[key] = (prep, step, n)
@@ -316,17 +320,33 @@ def simulate_march(model, kind, K, n_sub, limits=None, motion=None, compiled=Fal
 
 
 def check_allowed(model, torque, controller, control_period, joint_motion):
-    """Raise ModelInputError unless simulate(method='radau') can run these inputs: one graph
-    of the equations, so no Python inside, and of bounded size."""
-    from .inputs import _err
+    """Refuse inputs ``simulate(method='radau')`` cannot run.
+
+    The march is one graph of the equations, so nothing in it can call Python, and its size
+    is bounded by :data:`MAX_COORDINATES`.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    torque, controller, control_period, joint_motion : object
+        As given to :func:`~flexarm_ocp.simulation.driver.simulate`.
+
+    Raises
+    ------
+    ModelInputError
+        For a Python torque, continuous controller or joint motion, or too many coordinates.
+    """
     py = ("torque(t, x)" if callable(torque) else
           "a continuous controller" if controller is not None and control_period is None else
           "joint_motion(t)" if callable(joint_motion) and not isinstance(joint_motion,
                                                                          ca.Function) else None)
     if py:
-        raise _err(f"method = 'radau' cannot evaluate {py} (Python): give torques as a "
-                   "constant or samples, a controller with control_period, or joint motion as "
-                   "samples or a casadi.Function; or use an adaptive method")
+        raise ModelInputError(one_line(
+            f"method = 'radau' cannot evaluate {py} (Python): give torques as a constant or "
+            "samples, a controller with control_period, or joint motion as samples or a "
+            "casadi.Function; or use an adaptive method"))
     if model.nq > MAX_COORDINATES:
-        raise _err(f"method = 'radau' allows at most {MAX_COORDINATES} coordinates, the model "
-                   f"has {model.nq}: use fewer elements, modes=..., or an adaptive method")
+        raise ModelInputError(one_line(
+            f"method = 'radau' allows at most {MAX_COORDINATES} coordinates, the model has "
+            f"{model.nq}: use fewer elements, modes=..., or an adaptive method"))

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from numbers import Integral, Real
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
@@ -16,11 +18,18 @@ from ..io.files import atomic_path
 from ..io.trajectory_csv import read_trajectory_csv, write_trajectory_csv
 from . import plots
 
+if TYPE_CHECKING:  # for the annotation only: a result needs no model code at run time
+    from ..model.lagrangian import FlexibleArmModel
 
+
+@dataclass(repr=False, eq=False)
 class SimulationResult:
     """A simulated trajectory and what can be derived from it.
 
-    Attributes
+    The constructor coerces every array to float (``joint_indices`` to int) of the shapes
+    below; each parameter is kept as the attribute of the same name.
+
+    Parameters
     ----------
     t : ndarray (N,)
         Output times (s).
@@ -34,38 +43,72 @@ class SimulationResult:
         Elastic tip deflection in the last link's frame (m).
     energies : ndarray (N, 3)
         Kinetic, gravity and elastic energy T, V_g, V_e (J); NaN when read without a model.
-    success : bool
-        False when the run stopped early; ``message`` says when and why.
-    message : str
-    wall_time : float
-        Seconds spent in :func:`~flexarm_ocp.simulate.simulate`.
-    steps : int
-        Integrator steps (the number of samples when the integrator does not report them).
-    model : FlexibleArmModel or None
     state_names, input_names : list of str
-    stats : dict
-        Method, tolerances and build time.
+    joint_indices : ndarray of int (n_joints,)
+        Columns of the joint angles in ``x``.
+    success : bool, optional
+        False when the run stopped early; ``message`` says when and why.
+    message : str, optional
+    wall_time : float, optional
+        Seconds spent in :func:`~flexarm_ocp.simulation.driver.simulate`.
+    steps : int, optional
+        Integrator steps (the number of samples when the integrator does not report them).
+    model : FlexibleArmModel or None, optional
+    stats : dict, optional
+        Method, tolerances and build time (None: empty).
     """
 
-    def __init__(self, t, x, tau, tip_position, tip_deflection, energies, state_names,
-                 input_names, joint_indices, success=True, message="", wall_time=0.0, steps=0,
-                 model=None, stats=None):
-        self.t = np.asarray(t, float).ravel()
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    tip_position: np.ndarray
+    tip_deflection: np.ndarray
+    energies: np.ndarray
+    state_names: list
+    input_names: list
+    joint_indices: np.ndarray
+    success: bool = True
+    message: str = ""
+    wall_time: float = 0.0
+    steps: int = 0
+    model: Optional[FlexibleArmModel] = None
+    stats: Optional[dict] = None
+
+    def __post_init__(self):
+        self.t = np.asarray(self.t, float).ravel()
         n = self.t.size
-        self.x = np.asarray(x, float).reshape(n, -1)
-        self.tau = np.asarray(tau, float).reshape(n, -1)
-        self.tip_position = np.asarray(tip_position, float).reshape(n, 2)
-        self.tip_deflection = np.asarray(tip_deflection, float).reshape(n)
-        self.energies = np.asarray(energies, float).reshape(n, 3)
-        self.state_names, self.input_names = list(state_names), list(input_names)
-        self.joint_indices = np.asarray(joint_indices, int)
-        self.success, self.message = bool(success), str(message)
-        self.wall_time, self.steps = float(wall_time), int(steps)
-        self.model, self.stats = model, dict(stats or {})
+        self.x = np.asarray(self.x, float).reshape(n, -1)
+        self.tau = np.asarray(self.tau, float).reshape(n, -1)
+        self.tip_position = np.asarray(self.tip_position, float).reshape(n, 2)
+        self.tip_deflection = np.asarray(self.tip_deflection, float).reshape(n)
+        self.energies = np.asarray(self.energies, float).reshape(n, 3)
+        self.state_names, self.input_names = list(self.state_names), list(self.input_names)
+        self.joint_indices = np.asarray(self.joint_indices, int)
+        self.success, self.message = bool(self.success), str(self.message)
+        self.wall_time, self.steps = float(self.wall_time), int(self.steps)
+        self.stats = dict(self.stats or {})
 
     @classmethod
     def from_model(cls, model, t, x, tau, **meta):
-        """Build a result, computing tip and energies with the model's CasADi functions."""
+        """Build a result, computing tip and energies with the model's CasADi functions.
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The model (attached to the result).
+        t : array_like (N,)
+            Times (s).
+        x : array_like (N, nx)
+            States.
+        tau : array_like (N, n_joints)
+            Joint torques (N m).
+        **meta
+            ``success``, ``message``, ``wall_time``, ``steps``, ``stats``.
+
+        Returns
+        -------
+        SimulationResult
+        """
         x = np.asarray(x, float).reshape(len(t), model.nx)
         pos, defl = model.tip_samples(x)
         if x.shape[0]:
@@ -110,7 +153,12 @@ class SimulationResult:
         """Relative energy drift max_t |E(t) − E(0)| / max(max_t T(t), |E(0)|, 1e-12 J).
 
         E = T + V_g + V_e.  Meaningful as a conservation check for undamped, unforced runs;
-        otherwise it measures the net work of torques and damping.  NaN without energies.
+        otherwise it measures the net work of torques and damping.
+
+        Returns
+        -------
+        float
+            The drift; NaN without (finite) energies.
         """
         E = self.total_energy
         if E.size == 0 or not np.all(np.isfinite(E)):
@@ -129,6 +177,11 @@ class SimulationResult:
         Returns
         -------
         ndarray (nx,)
+
+        Raises
+        ------
+        ModelInputError
+            For an index or a time outside the result.
         """
         if isinstance(when, Integral) and not isinstance(when, bool):
             if not -self.t.size <= when < self.t.size:
@@ -162,8 +215,14 @@ class SimulationResult:
         return self._need_model("deflected_shape").deflected_shape(self.state_at(when), points)
 
     def summary(self):
-        """dict: t_final, steps, wall_time_s, max_tip_deflection_m, energy_drift, success and
-        message (the keys of the CLI's JSON report)."""
+        """The headline numbers of the run.
+
+        Returns
+        -------
+        dict
+            t_final, steps, wall_time_s, max_tip_deflection_m, energy_drift, success and
+            message (the keys of the CLI's JSON report).
+        """
         return {"t_final": float(self.t[-1]) if self.t.size else 0.0, "steps": self.steps,
                 "wall_time_s": self.wall_time, "max_tip_deflection_m": self.max_tip_deflection,
                 "energy_drift": self.energy_drift(), "success": self.success,
@@ -171,7 +230,13 @@ class SimulationResult:
 
     # ------------------------------------------------------------------------------ I/O
     def to_csv(self, path):
-        """Write the CSV of DESIGN §4 (atomically)."""
+        """Write the trajectory as CSV in the layout of docs/conventions.md §C4 (atomically).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+        """
         write_trajectory_csv(path, self.t, self.x, self.tau, state_names=self.state_names,
                              input_names=self.input_names, joint_indices=self.joint_indices,
                              tip_position=self.tip_position, tip_deflection=self.tip_deflection)
@@ -186,6 +251,15 @@ class SimulationResult:
         model : FlexibleArmModel, optional
             If given (its state names must match), energies are recomputed and shapes can be
             drawn; otherwise energies are NaN.
+
+        Returns
+        -------
+        SimulationResult
+
+        Raises
+        ------
+        ModelInputError
+            If the state columns do not match ``model``.
         """
         d = read_trajectory_csv(path)
         if model is not None:
@@ -199,7 +273,13 @@ class SimulationResult:
                    d["joint_indices"])
 
     def to_npz(self, path):
-        """Write every array and the metadata to a NumPy ``.npz`` file (atomically)."""
+        """Write every array and the metadata to a NumPy ``.npz`` file (atomically).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+        """
         meta = {"success": self.success, "message": self.message, "wall_time": self.wall_time,
                 "steps": self.steps, "stats": self.stats}
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
@@ -211,7 +291,24 @@ class SimulationResult:
 
     @classmethod
     def from_npz(cls, path, model=None):
-        """Read a file written by :meth:`to_npz`; ``model`` is attached if given."""
+        """Read a file written by :meth:`to_npz`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+        model : FlexibleArmModel, optional
+            Attached to the result if given.
+
+        Returns
+        -------
+        SimulationResult
+
+        Raises
+        ------
+        ModelInputError
+            If the file cannot be read.
+        """
         try:
             with np.load(os.fspath(path), allow_pickle=False) as z:
                 d = {k: z[k] for k in z.files}
@@ -224,15 +321,46 @@ class SimulationResult:
 
     # -------------------------------------------------------------------------- figures
     def plot(self, path=None):
-        """Joint angles, torques and tip deflection against time; see :func:`plots.plot_result`."""
+        """Joint angles, torques and tip deflection against time.
+
+        Parameters
+        ----------
+        path : str or os.PathLike, optional
+            Save the figure there; see :func:`.plots.plot_result`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         return plots.plot_result(self, path)
 
     def plot_shapes(self, times=None, path=None, points=41):
-        """The deformed arm at chosen times; see :func:`plots.plot_shapes`."""
+        """The deformed arm at chosen times.
+
+        Parameters
+        ----------
+        times, path, points
+            See :func:`.plots.plot_shapes`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
         return plots.plot_shapes(self, times, path, points=points)
 
     def animate(self, path, fps=30, points=21, max_frames=300):
-        """Write an animation (GIF, or MP4 when ffmpeg exists); see :func:`plots.animate`."""
+        """Write an animation (GIF, or MP4 when ffmpeg exists).
+
+        Parameters
+        ----------
+        path, fps, points, max_frames
+            See :func:`.plots.animate`.
+
+        Returns
+        -------
+        str
+            The path written.
+        """
         return plots.animate(self, path, fps=fps, points=points, max_frames=max_frames)
 
     def __repr__(self):

@@ -1,0 +1,421 @@
+"""The integrators of :func:`~flexarm_ocp.simulation.driver.simulate` behind one interface
+(docs/formulation.md §F9) and the accelerations they integrate.
+
+The model M(q) q̈ + f(q, q̇) = B τ is integrated as ẋ = [q̇; a] with a = M⁻¹(B τ − f), solved
+numerically (sparse LDL) inside CasADi, without a symbolic inverse (docs/formulation.md §F5).
+Stiff integrators need ∂ẋ/∂x; since the residual R(y, a) = M a + f − B τ is linear in a, the
+implicit function theorem gives ∂a/∂y = −M⁻¹ ∂R/∂y at the solved a: one factorization and a few
+back-substitutions, about ten times cheaper than differentiating through the solve.  CasADi
+gets it as a custom Jacobian.
+
+Time is normalized per output interval: interval [t_k, t_k + h_k] is the unit interval
+s ∈ [j, j+1] of its chunk, t = c + h s, dx/ds = h ẋ.  One integrator with the output grid
+s = 1..K then serves every chunk of K intervals of any lengths; (h, c) and the torque, affine in t
+on each interval (τ = τ0 + σ t), are its piecewise-constant input u.  On a uniform grid u does not
+change between outputs, so the integrator is not restarted there.
+
+Every integrator (:class:`CasadiMarch`, :class:`RadauMarch`) offers what
+:func:`~flexarm_ocp.simulation.marching.march_chunks` uses: ``build(kind, K, callback)``
+gives a function of (x0, U) over K output intervals, ``run``
+calls it and returns the states or a failure reason, and ``steps``, ``build_time`` and
+``compiled_used`` count the work.  ``kind`` is 'input' (the torque is the affine input u),
+'callback' (a Python ``torque(t, x)``) or 'joint' (prescribed joints, elastic states only).
+:func:`integrator_class` is the one place that turns a method name into its integrator.
+"""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..core.validation import one_of
+from ..numerics.compiling import compile_function
+from . import radau
+from .inputs import PyFunction
+
+#: method name -> (CasADi plugin, extra options)
+METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
+           "idas": ("idas", {}), "rosenbrock": ("rosenbrock", {}),
+           "rk4": ("erk", {"method": "rk4"}), "radau": ("radau", {})}
+#: most steps of CVODES/IDAS in one output interval
+MAX_STEPS = 100000
+
+
+# ----------------------------------------------------------------- CasADi building blocks
+def acceleration_function(name, y, a, r):
+    """The accelerations solving r(y, a) = 0, with the implicit-function Jacobian.
+
+    Parameters
+    ----------
+    name : str
+        Function name.
+    y : casadi.SX
+        Arguments (states, inputs).
+    a : casadi.SX
+        Accelerations; ``r`` must be linear in them.
+    r : casadi.SX
+        Residual r(y, a).
+
+    Returns
+    -------
+    casadi.Function
+        MX function y -> a, solved by sparse LDL, with the custom Jacobian
+        ∂a/∂y = −(∂r/∂a)⁻¹ ∂r/∂y (y, a) (implicit function theorem, docs/formulation.md §F5).
+    """
+    A = ca.Function(name + "_A", [y], [ca.jacobian(r, a)])
+    r0 = ca.Function(name + "_r0", [y], [ca.substitute(r, a, ca.SX.zeros(a.shape))])
+    dr = ca.Function(name + "_dr", [y, a], [ca.jacobian(r, y)])
+    ym, out = ca.MX.sym("y", y.numel()), ca.MX.sym("out_a", a.numel())
+    Am = A(ym)
+    jac = ca.Function("jac_" + name, [ym, out], [-ca.solve(Am, dr(ym, out), "ldl")],
+                      ["y", "out_a"], ["jac_a_y"])
+    return ca.Function(name, [ym], [ca.solve(Am, -r0(ym), "ldl")], ["y"], ["a"],
+                       {"custom_jacobian": jac, "jac_penalty": 0})
+
+
+def forward_acceleration(model):
+    """The accelerations of the free arm (built once per model).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+
+    Returns
+    -------
+    casadi.Function
+        a(y), y = [x; τ], see :func:`acceleration_function`.
+    """
+    c = model.cache("simulation")
+    if "acc" not in c:
+        a = ca.SX.sym("a", model.nq)
+        r = model.implicit_dynamics(model.x, a, model.tau)
+        c["acc"] = acceleration_function("acc", ca.vertcat(model.x, model.tau), a, r)
+    return c["acc"]
+
+
+def driven_acceleration(model):
+    """The elastic accelerations with every joint prescribed (built once per model).
+
+    They solve the elastic rows M_ee a_e = −f_e − M_ej θ̈ (B τ has no elastic rows).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+
+    Returns
+    -------
+    casadi.Function
+        a_e(y), y = [q_e; q̇_e; θ; θ̇; θ̈], see :func:`acceleration_function`.
+    """
+    c = model.cache("simulation")
+    if "acc_driven" not in c:
+        e, nj = model.elastic_indices, model.n_joints
+        xe, ae = ca.SX.sym("xe", 2 * e.size), ca.SX.sym("ae", e.size)
+        th, dth, ddth = (ca.SX.sym(s, nj) for s in ("th", "dth", "ddth"))
+        q, dq = model.compose(th, xe[:e.size]), model.compose(dth, xe[e.size:])
+        acc = model.compose(ddth, ae)
+        r = model.implicit_dynamics(ca.vertcat(q, dq), acc, ca.SX.zeros(nj))[e]
+        c["acc_driven"] = acceleration_function("acc_driven", ca.vertcat(xe, th, dth, ddth),
+                                                ae, r)
+    return c["acc_driven"]
+
+
+def failure_reason(text):
+    """One readable line from a CasADi/SUNDIALS error message.
+
+    Parameters
+    ----------
+    text : str
+        The error message.
+
+    Returns
+    -------
+    str
+    """
+    for code, msg in (("TOO_MUCH_WORK", f"more than {MAX_STEPS} steps in one output interval"),
+                      ("CONV_FAIL", "the Newton iteration did not converge"),
+                      ("ERR_FAIL", "the error test failed repeatedly (step size too small)"),
+                      ("RHSFUNC", "the dynamics gave NaN or Inf"),
+                      ("RES_FAIL", "the dynamics gave NaN or Inf")):
+        if code in text:
+            return msg
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()] or ["unknown error"]
+    return lines[-1].split(": ", 1)[-1][:160]
+
+
+# --------------------------------------------------------------------- the integrators
+class March:
+    """What every integrator offers :func:`~flexarm_ocp.simulation.marching.march_chunks`;
+    subclasses build and call.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    method : str
+        A key of :data:`METHODS`.
+    rtol, atol : float
+        Tolerances of the adaptive methods.
+    sub : int
+        Fixed steps per output interval (1 for the adaptive methods).
+    limits : ndarray, optional
+        Clip the torque to ±limits (None: unlimited).
+    compiled : bool, optional
+        Evaluate the equations as compiled C.
+
+    Attributes
+    ----------
+    steps : int
+        Integrator steps taken so far.
+    build_time : float
+        Seconds spent building integrators.
+    compiled_used : bool
+        Whether compiled code was built for this run.
+    """
+
+    #: march functions kept in the model's cache (None: no bound)
+    cache_bound = None
+
+    def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
+        self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
+        self.limits, self.compiled = limits, compiled
+        self.steps, self.build_time, self.compiled_used = 0, 0.0, False
+
+    @staticmethod
+    def fixed_step(method):
+        """Whether ``method`` takes fixed steps (``step_size``).
+
+        Parameters
+        ----------
+        method : str
+            A key of :data:`METHODS`.
+
+        Returns
+        -------
+        bool
+        """
+        return METHODS[method][0] not in ("cvodes", "idas")
+
+    @staticmethod
+    def check_allowed(model, torque, controller, control_period, joint_motion):
+        """Refuse inputs this integrator cannot run (every input is allowed here).
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The model.
+        torque, controller, control_period, joint_motion : object
+            As given to :func:`~flexarm_ocp.simulation.driver.simulate`.
+
+        Raises
+        ------
+        ModelInputError
+            If the inputs cannot be run.
+        """
+
+    def build(self, kind, K, callback=None):
+        """The march function over K output intervals (cached per model for kind 'input').
+
+        Parameters
+        ----------
+        kind : {'input', 'callback', 'joint'}
+            What drives the arm.
+        K : int
+            Output intervals per call.
+        callback : object, optional
+            The in-graph torque (kind 'callback') or joint motion (kind 'joint').
+
+        Returns
+        -------
+        casadi.Function
+            (x0, u) -> xf in the chunk layout of :mod:`flexarm_ocp.simulation.marching`.
+        """
+        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None,
+               self.compiled)
+        cache = self.model.cache("simulation")
+        if kind == "input" and key in cache:
+            return cache[key]
+        t0 = time.perf_counter()
+        F = self._build(kind, K, callback)
+        if kind == "input":
+            if (self.cache_bound is not None and
+                    sum(isinstance(k, tuple) for k in cache) >= self.cache_bound):
+                del cache[next(k for k in cache if isinstance(k, tuple))]
+            cache[key] = F
+        self.build_time += time.perf_counter() - t0
+        return F
+
+    def run(self, F, x0, U, kind, callback=None):
+        """Call a march function from :meth:`build` on one chunk.
+
+        Parameters
+        ----------
+        F : casadi.Function
+            From :meth:`build` with the same ``kind`` and ``callback``.
+        x0 : ndarray
+            State at the chunk's start.
+        U : ndarray (2 + 2 n_joints, K)
+            Inputs of the chunk's intervals.
+        kind : {'input', 'callback', 'joint'}
+            As for :meth:`build`.
+        callback : object, optional
+            As for :meth:`build`.
+
+        Returns
+        -------
+        X : ndarray (K, n) or None
+            States at the intervals' ends; None on failure.
+        reason : str or None
+            Why it failed.
+
+        Raises
+        ------
+        Exception
+            What a Python callback raised.
+        """
+        if callback is not None:
+            callback.bad_t = None
+        # compiled code runs whenever it was asked for and no Python callable is inside (also
+        # when the compiled integrator comes from the model's cache, built by an earlier run)
+        self.compiled_used |= self.compiled and not isinstance(callback, PyFunction)
+        return self._run(F, x0, U, kind, callback)
+
+    def _build(self, kind, K, callback):
+        raise NotImplementedError
+
+    def _run(self, F, x0, U, kind, callback):
+        raise NotImplementedError
+
+
+class CasadiMarch(March):
+    """The CasADi integrators (``ca.integrator``): cvodes, adams, idas, rosenbrock and rk4.
+
+    Parameters are those of :class:`March`.
+    """
+
+    cache_bound = 16
+
+    def _build(self, kind, K, callback):
+        m, nu = self.model, self.model.n_joints
+        s, u = ca.MX.sym("s"), ca.MX.sym("u", 2 + 2 * nu)
+        t = u[1] + u[0] * s  # t = c + h s
+        if kind == "joint":
+            ne = m.elastic_indices.size
+            x = ca.MX.sym("x", 2 * ne)
+            xdot = ca.vertcat(x[ne:], driven_acceleration(m)(ca.vertcat(x, callback(t))))
+        else:
+            x = ca.MX.sym("x", m.nx)
+            tau = callback(t, x) if kind == "callback" else u[2:2 + nu] + u[2 + nu:] * t
+            if self.limits is not None:
+                tau = ca.fmin(ca.fmax(tau, -self.limits), self.limits)
+            xdot = ca.vertcat(x[m.nq:], forward_acceleration(m)(ca.vertcat(x, tau)))
+        ode = u[0] * xdot
+        if self.compiled and not isinstance(callback, PyFunction):
+            ode = self._compiled_ode(kind, s, x, u, ode)
+        plugin, opts = METHODS[self.method]
+        opts = dict(opts, show_eval_warnings=False)
+        if plugin in ("cvodes", "idas"):
+            opts.update(reltol=self.rtol, abstol=self.atol, max_num_steps=MAX_STEPS,
+                        disable_internal_warnings=True, linear_solver="csparse")  # sparse LU
+        else:
+            opts["step_size"] = 1.0 / self.sub
+        return ca.integrator(f"sim_{kind}_{K}", plugin, {"t": s, "x": x, "u": u, "ode": ode},
+                             0.0, [float(k) for k in range(1, K + 1)], opts)
+
+    def _compiled_ode(self, kind, s, x, u, ode):
+        """The right-hand side as compiled C (cached per model for prescribed torques)."""
+        cache = self.model.cache("simulation")
+        key = f"compiled {kind} {self.limits is None}"   # not a tuple: outside the FIFO bound
+        fn = cache.get(key) if kind == "input" else None
+        if fn is None:
+            fn = compile_function(ca.Function(f"sim_ode_{kind}", [s, x, u], [ode]))
+            if kind == "input":
+                cache[key] = fn
+        return fn(s, x, u)
+
+    def _run(self, F, x0, U, kind, callback):
+        try:
+            X = np.array(F(x0=x0, u=U)["xf"]).T
+        except RuntimeError as exc:
+            if callback is not None and callback.error is not None:
+                raise callback.error
+            if callback is not None and callback.bad_t is not None:
+                return None, f"{callback.label} returned NaN or Inf at t = {callback.bad_t:.6g} s"
+            return None, failure_reason(str(exc))
+        st = F.stats()
+        self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
+        return X, None
+
+
+class RadauMarch(March):
+    """The fixed-step Radau IIA march of :mod:`flexarm_ocp.simulation.radau`.
+
+    A single interval whose Newton iteration does not converge is retried with 2, 4, … 64 times
+    more steps (and factorizations).  Parameters are those of :class:`March`.
+    """
+
+    check_allowed = staticmethod(radau.check_allowed)
+
+    def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
+        super().__init__(model, method, rtol, atol, sub, limits, compiled)
+        self._pieces = {}  # step and factorization functions of this run (kinds but 'input')
+
+    @staticmethod
+    def fixed_step(method):
+        """Always True: Radau IIA takes fixed steps.
+
+        Parameters
+        ----------
+        method : str
+            'radau'.
+
+        Returns
+        -------
+        bool
+        """
+        return True
+
+    def _build(self, kind, K, callback, groups=1):
+        """The march (its pieces cached per model for prescribed torques, per run else)."""
+        cache = self.model.cache("simulation") if kind == "input" else self._pieces
+        return radau.simulate_march(self.model, kind, K, self.sub, self.limits, callback,
+                                    self.compiled, cache, groups)
+
+    def _run(self, F, x0, U, kind, callback):
+        for k in range(7 if U.shape[1] == 1 else 1):
+            if k:
+                F = self._build(kind, 1, callback, 2 ** k)
+            out = F(x0=x0, u=U)
+            worst = float(np.max(np.nan_to_num(np.array(out["newton"]), nan=np.inf)))
+            self.steps += self.sub * 2 ** k * int(np.count_nonzero(U[0] > 0))
+            if worst <= radau.NEWTON_LIMIT:  # read here: tests may lower it
+                return np.array(out["xf"]).T, None
+        return None, ("the dynamics gave NaN or Inf" if not np.isfinite(worst) else
+                      f"the Newton iteration did not converge (relative increment {worst:.1e} "
+                      f"> {radau.NEWTON_LIMIT:g}, also with 64 times smaller steps)")
+
+
+def integrator_class(method):
+    """The integrator of a method name.
+
+    Parameters
+    ----------
+    method : str
+        One of :data:`METHODS`.
+
+    Returns
+    -------
+    type
+        :class:`RadauMarch` for 'radau', :class:`CasadiMarch` for the others.
+
+    Raises
+    ------
+    ModelInputError
+        For an unknown method.
+    """
+    one_of(method, "method", METHODS)
+    return RadauMarch if method == "radau" else CasadiMarch
+
