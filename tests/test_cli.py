@@ -13,6 +13,11 @@ from references import CLAMPED_FREE_BETA_L, beam_omega
 GOOD_LINK = 'length = 1.0\nmass_per_length = 5.0\nEI = 100.0\nelements = 2\n'
 
 
+def errors_in(err):
+    """stderr lines other than model-choice warnings ("<cmd>: warning: ...")."""
+    return [ln for ln in err.splitlines() if ln.strip() and ": warning: " not in ln]
+
+
 def run(argv, capsys):
     code = main(argv)
     out, err = capsys.readouterr()
@@ -21,7 +26,7 @@ def run(argv, capsys):
 
 def test_presets_lists_every_preset(capsys):
     code, out, err = run(["presets"], capsys)
-    assert code == 0 and err == ""
+    assert code == 0 and not errors_in(err)
     for name in ("paper", "two-link", "lab-rig"):
         assert name in out
     code, out, _ = run(["presets", "--json"], capsys)
@@ -32,7 +37,7 @@ def test_presets_lists_every_preset(capsys):
 def test_modes_json_clamped_matches_beam_theory(capsys):
     code, out, err = run(["modes", "paper", "--elements", "16", "--clamped", "--json",
                           "--no-gravity"], capsys)
-    assert code == 0 and err == ""
+    assert code == 0 and not errors_in(err)
     data = json.loads(out)  # stdout holds exactly one JSON object
     hz = np.array(data["frequencies_hz"])
     assert np.all(np.diff(hz) > 0)

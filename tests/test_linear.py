@@ -27,14 +27,16 @@ def operating_angles(m):
     return np.full(m.n_joints, np.deg2rad(30.0) if m.arm.gravity > 0 else 0.0)
 
 
-def central_differences(m, x, tau, rel_step=1e-6):
-    """Central finite differences of the nonlinear model.xdot about (x, tau)."""
+def central_differences(m, x, tau, rel_step=1e-4):
+    """Fourth-order central finite differences of the nonlinear model.xdot about (x, tau)."""
     def column(f, v, j):
         h = rel_step * max(1.0, abs(v[j]))
-        vp, vm = v.copy(), v.copy()
-        vp[j] += h
-        vm[j] -= h
-        return (f(vp) - f(vm)) / (2 * h)
+
+        def at(k):
+            vk = v.copy()
+            vk[j] += k * h
+            return f(vk)
+        return (8 * (at(1) - at(-1)) - (at(2) - at(-2))) / (12 * h)
     A = np.column_stack([column(lambda v: m.xdot(v, tau), x, j) for j in range(m.nx)])
     B = np.column_stack([column(lambda u: m.xdot(x, u), tau, j) for j in range(m.n_joints)])
     return A, B

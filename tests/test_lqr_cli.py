@@ -7,6 +7,11 @@ import pytest
 from flexarm_ocp.cli import main
 
 
+def errors_in(err):
+    """stderr lines other than model-choice warnings ("<cmd>: warning: ...")."""
+    return [ln for ln in err.splitlines() if ln.strip() and ": warning: " not in ln]
+
+
 def run(argv, capsys):
     try:
         code = main(argv)
@@ -18,7 +23,7 @@ def run(argv, capsys):
 
 def test_lqr_json_has_gain_rows_and_stable_poles(capsys):
     code, out, err = run(["lqr", "two-link", "--elements", "2", "--json"], capsys)
-    assert code == 0 and err == ""
+    assert code == 0 and not errors_in(err)
     data = json.loads(out)  # stdout is exactly one JSON object
     assert data["inputs"] == ["tau1", "tau2"]
     nx = len(data["states"])
@@ -37,7 +42,7 @@ def test_lqr_json_has_gain_rows_and_stable_poles(capsys):
 def test_lqr_text_output_lists_gain_and_pole_table(capsys):
     code, out, err = run(["lqr", "paper", "--elements", "2", "--at", "30deg",
                           "--control-period", "continuous"], capsys)
-    assert code == 0 and err == ""
+    assert code == 0 and not errors_in(err)
     assert "continuous" in out and "30deg" in out
     assert "theta1" in out and "dwp1_3" in out
     assert "zeta" in out and "wn rad/s" in out
@@ -57,7 +62,7 @@ def test_lqr_weights_options_change_the_gain(capsys):
 def test_lqr_simulate_reports_lqr_and_pd_figures(capsys):
     code, out, err = run(["lqr", "paper", "--elements", "2", "--at", "30deg",
                           "--simulate", "2", "--control-period", "0.002", "--json"], capsys)
-    assert code == 0 and err == ""
+    assert code == 0 and not errors_in(err)
     data = json.loads(out)
     assert data["offset_rad"] == pytest.approx(np.deg2rad(10))
     for d in (data, data["pd"]):

@@ -25,7 +25,7 @@ def two_link(elements=2, EI=1.0, gravity=9.81, damping=0.0):
 
 
 def test_one_element_energies_equal_paper_closed_forms():
-    model = FlexibleArmModel(seed_arm(1))
+    model = FlexibleArmModel(seed_arm(1), geometric_stiffening=False)   # the paper's model
     rng = np.random.default_rng(1)
     for _ in range(20):
         x = rng.uniform(-2, 2, 6) * np.array([3, 0.1, 0.1, 3, 1, 1])
@@ -45,13 +45,19 @@ def test_coordinate_names_follow_design_ordering():
     np.testing.assert_array_equal(model.input_matrix[[0, 5]], np.eye(2))
 
 
-@pytest.mark.parametrize("arm", [seed_arm(4), two_link(3)], ids=["one-link", "two-link"])
-def test_mass_matrix_symmetric_positive_definite(arm):
-    model = FlexibleArmModel(arm)
+@pytest.mark.parametrize("arm, stiffening, scale", [
+    (seed_arm(4), False, 0.3), (seed_arm(4), "exact", 0.3),
+    (two_link(3), False, 0.3), (two_link(3), "exact", 0.3), (two_link(3), "second-order", 0.01)],
+    ids=["one-link", "one-link-exact", "two-link", "two-link-exact", "two-link-second-order"])
+def test_mass_matrix_symmetric_positive_definite(arm, stiffening, scale):
+    """At any deflection for the paper's and the exact model; the second-order truncation only
+    for deflections small against the links (1 cm on 0.5 m links with hubs; for a link without
+    hub inertia it fails even at its static sag, see test_stiffening)."""
+    model = FlexibleArmModel(arm, geometric_stiffening=stiffening)
     Mf = ca.Function("M", [model.q], [model.mass_matrix])
     rng = np.random.default_rng(2)
     for _ in range(10):
-        q = rng.normal(size=model.nq) * 0.3
+        q = rng.normal(size=model.nq) * scale
         q[model.joint_indices] = rng.uniform(-np.pi, np.pi, model.n_joints)
         M = np.array(Mf(q))
         np.testing.assert_allclose(M, M.T, atol=1e-14)
@@ -94,8 +100,9 @@ def test_ad_jacobians_agree_with_central_differences():
 
 
 def test_multilink_convention_joint_at_deformed_tip_relative_to_tangent():
-    """Link 2's base is link 1's deformed tip; its frame angle is θ1 + w'_1(L) + θ2."""
-    model = FlexibleArmModel(two_link(1))
+    """Link 2's base is link 1's deformed tip; its frame angle is θ1 + w'_1(L) + θ2 (the
+    paper's model: no foreshortening of the tip)."""
+    model = FlexibleArmModel(two_link(1), geometric_stiffening=False)
     th1, w, s, th2 = 0.3, 0.02, 0.1, -0.5
     q = np.zeros(model.nq)
     q[0], q[1], q[2], q[3] = th1, w, s, th2
@@ -111,6 +118,24 @@ def test_multilink_convention_joint_at_deformed_tip_relative_to_tangent():
     np.testing.assert_allclose(np.array(pos).ravel(), shape2[-1], atol=1e-14)
     assert float(ang) == pytest.approx(a2)
     assert float(defl) == 0.0
+
+
+def test_stiffened_joint_sits_at_the_foreshortened_tip():
+    """With stiffening link 1's tip moves in by s(L) = ½∫₀ᴸ w'² dx: the inextensible beam's
+    arc-length constraint, integrated here from the Hermite slope with Gauss-Legendre."""
+    model = FlexibleArmModel(two_link(1), geometric_stiffening=True)
+    th1, w, s, th2, L = 0.3, 0.02, 0.1, -0.5, 0.5
+    q = np.zeros(model.nq)
+    q[0], q[1], q[2], q[3] = th1, w, s, th2
+    x, g = np.polynomial.legendre.leggauss(8)
+    x = 0.5 * L * (x + 1)
+    slope = w * (6 * x / L**2 - 6 * x**2 / L**3) + s * (-2 * x / L + 3 * x**2 / L**2)
+    short = 0.5 * 0.5 * L * np.sum(g * slope**2)
+    R1 = np.array([[np.cos(th1), -np.sin(th1)], [np.sin(th1), np.cos(th1)]])
+    tip1 = R1 @ [L - short, w]
+    shape1, shape2 = model.deflected_shape(q, points=5)
+    np.testing.assert_allclose(shape1[-1], tip1, atol=1e-14)
+    np.testing.assert_allclose(shape2[0], tip1, atol=1e-14)
 
 
 @pytest.mark.parametrize("arm", [seed_arm(2), two_link(2)], ids=["one-link", "two-link"])
@@ -168,9 +193,9 @@ def test_modal_coordinates_keep_the_model_sparse_and_exact():
     """In a single link's clamped modes M_ee = I and K = Ω²: the symbolic model must keep that
     sparsity (the planner's KKT systems depend on it; a dense M made the full-basis plan 4x
     slower) and still equal the nodal model in the change of variables w = Φ η."""
-    full = FlexibleArmModel(seed_arm(8))
+    full = FlexibleArmModel(seed_arm(8), geometric_stiffening=False)
     for k in (16, 3):
-        red = FlexibleArmModel(seed_arm(8), modes=k)
+        red = FlexibleArmModel(seed_arm(8), modes=k, geometric_stiffening=False)
         assert red.mass_matrix.nnz() == 1 + 2 * k + k          # θθ, θη row/column, diagonal
         a = ca.SX.sym("a", red.nq)
         r = red.implicit_dynamics(red.x, a, red.tau)
@@ -187,3 +212,30 @@ def test_modal_coordinates_keep_the_model_sparse_and_exact():
         fr = np.array(ca.Function("f", [red.x], [red.bias])(np.concatenate([eta, deta])))
         ff = np.array(ca.Function("f", [full.x], [full.bias])(xf))
         assert np.allclose(fr.ravel(), T.T @ ff.ravel(), rtol=1e-9, atol=1e-9 * np.abs(ff).max())
+
+
+@pytest.mark.parametrize("stiffening", [False, "second-order", "exact"])
+@pytest.mark.parametrize("arm, modes", [
+    (seed_arm(3), None), (seed_arm(4), 2),
+    (two_link(2, damping=1e-3), None), (two_link(3), [2, 1])],
+    ids=["one-link", "one-link-modes", "two-link-damped", "two-link-modes"])
+def test_equations_are_lagranges_equations_of_the_energies(arm, modes, stiffening):
+    """M and f are assembled from the structure of T (docs/formulation.md §F5); they must be
+    Lagrange's equations of the model's own energy expressions, formed here by automatic
+    differentiation: M = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇."""
+    m = FlexibleArmModel(arm, geometric_stiffening=stiffening, modes=modes)
+    q, dq = m.q, m.dq
+    p = ca.gradient(m.kinetic_energy, dq)
+    M_ad = ca.jacobian(p, dq)
+    f_ad = (ca.jtimes(p, q, dq) - ca.gradient(m.kinetic_energy, q)
+            + ca.gradient(m.gravity_energy + m.elastic_energy, q) + ca.mtimes(m.damping_matrix, dq))
+    ad = ca.Function("ad", [m.x], [M_ad, f_ad])
+    built = ca.Function("built", [m.x], [m.mass_matrix, m.bias])
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x = rng.normal(size=m.nx) * 0.05
+        x[m.joint_indices] = rng.uniform(-np.pi, np.pi, m.n_joints)
+        x[m.nq + m.joint_indices] = rng.normal(size=m.n_joints)
+        (Ma, fa_), (Mb, fb) = ([np.array(v) for v in F(x)] for F in (ad, built))
+        assert np.max(np.abs(Ma - Mb)) <= 1e-12 * np.max(np.abs(Ma))
+        assert np.max(np.abs(fa_ - fb)) <= 1e-12 * max(1.0, np.max(np.abs(fa_)))

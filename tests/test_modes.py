@@ -69,7 +69,7 @@ def test_mode_shapes_are_mass_normalised():
 
 def test_static_equilibrium_matches_cantilever_under_own_weight():
     """Horizontal cantilever sagging under its own weight: w(L) = -q L⁴/(8 EI), τ = q L²/2."""
-    model = FlexibleArmModel(beam(8, gravity=9.81))
+    model = FlexibleArmModel(beam(8, gravity=9.81), geometric_stiffening=False)
     eq = model.static_equilibrium(0.0)
     q_load = RHO * 9.81
     tip = eq.q[model.elastic_slices[0]][-2]
@@ -83,7 +83,7 @@ def test_static_equilibrium_matches_cantilever_under_own_weight():
 def test_gravity_sag_leaves_clamped_frequencies_unchanged_without_stiffening():
     """Without geometric stiffening an axial load does not change bending stiffness, so the
     frequencies about the sagged equilibrium equal the unloaded ones to second order in the sag."""
-    model = FlexibleArmModel(beam(6, gravity=9.81))
+    model = FlexibleArmModel(beam(6, gravity=9.81), geometric_stiffening=False)
     loaded = model.natural_frequencies(clamped=True, angles=-np.pi / 2)
     free = model.natural_frequencies(clamped=True, gravity=False)
     np.testing.assert_allclose(loaded, free, rtol=1e-9)

@@ -25,7 +25,10 @@ def test_seed_arm_plan_converges_for_every_element_count(elements):
     assert abs(x0[tip] / eq_s.q[tip] - 1) < 2e-2
     assert abs(xT[0] - np.pi / 2) < 1e-9 and np.max(np.abs(xT[model.nq:])) < 1e-6
     assert np.max(np.abs(p.tau)) <= 100.0 + 1e-6
-    assert abs(p.tau_knots[0, 0] - eq_s.tau[0]) < 1e-9      # holding torque at the start
+    # holding torque at the start: the planning model's exactly; the user model's up to the
+    # truncated modes' share of the sag (with stiffening the sag moves the centre of mass in)
+    assert abs(p.tau_knots[0, 0] - pm_eq.tau[0]) < 1e-9
+    assert abs(p.tau_knots[0, 0] / eq_s.tau[0] - 1) < 1e-5
 
 
 def test_reduced_and_two_link_plans_converge():
@@ -193,13 +196,13 @@ def test_minimum_time_is_not_longer_than_a_feasible_fixed_duration():
 
 
 def test_infeasible_duration_names_the_shortest_plan_found():
-    """Lab rig at 1.1x the rigid bound is below its flexible minimum time (~1.17x): the
-    failure names the free-time duration, which is longer than the request."""
+    """Lab rig at 1.05x the rigid bound is below its flexible minimum time (~1.09x with
+    stiffening): the failure names the free-time duration, which is longer than the request."""
     model = fa.FlexibleArmModel("lab-rig", elements=2)
     T_r = rigid_minimum_time(model, np.pi / 2)
-    p = plan(model, goal=np.pi / 2, duration=1.1 * T_r, intervals=50, verify=False)
+    p = plan(model, goal=np.pi / 2, duration=1.05 * T_r, intervals=50, verify=False)
     assert not p.success and "Infeasible" in p.status
-    assert 1.1 * T_r < p.shortest_found < 1.3 * T_r
+    assert 1.05 * T_r < p.shortest_found < 1.3 * T_r
     assert f"{p.shortest_found:.4g} s" in p.message
     assert p.summary()["shortest_found_s"] == pytest.approx(p.shortest_found)
 

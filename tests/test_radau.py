@@ -75,11 +75,12 @@ def test_radau_joint_motion_and_digital_controller_match_cvodes(model):
         np.abs(ref.tip_deflection))
     assert np.allclose(out.tau, ref.tau, rtol=0, atol=1e-4 * np.max(np.abs(ref.tau)))
     K = np.zeros(model.nx)
-    K[0] = 40.0    # a stable proportional loop at 500 Hz (measured: 4.8e-5 N m, 6e-7 m)
+    K[0] = 40.0    # a stable proportional loop at 500 Hz (default exact model; measured:
+    # 5.3e-4 / 1.6e-5 / 3.2e-7 N m at steps 2.5e-4 / 1.25e-4 / 6.25e-5 s: order ~5)
     kw = dict(x0=np.zeros(model.nq), controller=lambda t, x: [-K @ x + 10.0],
               control_period=2e-3)
     ref = simulate(model, 0.4, rtol=1e-11, atol=1e-13, **kw)
-    out = simulate(model, 0.4, method="radau", step_size=2.5e-4, **kw)
+    out = simulate(model, 0.4, method="radau", step_size=1.25e-4, **kw)
     assert out.success and np.max(np.abs(out.tau - ref.tau)) < 2e-4
     assert np.max(np.linalg.norm(_tip(model, out) - _tip(model, ref), axis=1)) < 2e-6
 

@@ -285,6 +285,9 @@ def test_output_grid_default_and_spacing(paper2):
 
 # ----------------------------------------------------------------------- failures
 def test_absurd_torque_blows_up_with_time_in_message(rig):
+    """The paper's unstiffened model diverges when spun far above its first frequency; the
+    stiffened default stays bounded (centrifugal stiffening) and is not a blow-up case."""
+    rig = FlexibleArmModel("lab-rig", elements=2, geometric_stiffening=False)
     res = simulate(rig, 1.0, torque=1e4)
     assert not res.success
     assert "t = " in res.message and "exceeds" in res.message

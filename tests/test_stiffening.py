@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, simpson
 
+import flexarm_ocp as fa
 from flexarm_ocp import Arm, Link, Payload
 from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
@@ -65,7 +66,7 @@ def test_spinning_first_frequency_follows_southwell(ratio):
 
 
 def test_without_stiffening_spinning_only_softens_and_diverges():
-    model = FlexibleArmModel(cantilever(8))
+    model = FlexibleArmModel(cantilever(8), geometric_stiffening=False)
     w0 = model.spinning_frequencies(0.0)[0]
     w = model.spinning_frequencies(0.5 * w0)[0]
     assert w**2 == pytest.approx(w0**2 - (0.5 * w0)**2, rel=1e-9)
@@ -117,7 +118,6 @@ def test_spin_up_above_first_frequency_bounded_only_with_stiffening():
     constant speed.  With stiffening the tip deflection stays bounded and decays (light
     structural damping) at constant speed; without it the floating-frame model diverges and
     the simulation stops with a message saying when."""
-    import flexarm_ocp as fa
     arm = fa.load_arm("paper", elements=4).replace(gravity=0.0).with_link(0, damping=2e-3)
     w1 = FlexibleArmModel(arm).natural_frequencies(clamped=True)[0]
     motion = fa.profiles.spin_up(1.5 * w1, 2.0)
@@ -127,7 +127,8 @@ def test_spin_up_above_first_frequency_bounded_only_with_stiffening():
     d = np.abs(stiff.tip_deflection)
     assert d.max() < 0.15                       # bounded (measured 81 mm during spin-up)
     assert d[stiff.t > 5.0].max() < 0.1 * d.max()   # and returning towards zero (2.2 mm)
-    plain = fa.simulate(FlexibleArmModel(arm), 6.0, joint_motion=motion, output_dt=0.01)
+    plain = fa.simulate(FlexibleArmModel(arm, geometric_stiffening=False), 6.0,
+                        joint_motion=motion, output_dt=0.01)
     assert not plain.success
     assert "blew up at t = " in plain.message
     assert plain.t[-1] < 2.0  # diverges once the speed passes the first frequency
@@ -169,12 +170,12 @@ def test_exact_foreshortening_keeps_mass_matrix_positive_definite():
     second-order truncation makes M indefinite at the static equilibrium, the exact terms
     do not; at rest (no deflection) the two agree to second order (same frequencies)."""
     mins = {}
-    for stiff in (True, "exact"):
+    for stiff in ("second-order", "exact"):
         m = FlexibleArmModel("paper", elements=16, geometric_stiffening=stiff)
         eq = m.static_equilibrium([0.0])
         M = np.array(m.mass_and_rhs(eq.x, eq.tau)[0])
         mins[stiff] = np.linalg.eigvalsh(0.5 * (M + M.T)).min()
-    assert mins[True] < 0 < mins["exact"]
+    assert mins["second-order"] < 0 < mins["exact"]
     plain = FlexibleArmModel(cantilever(4), geometric_stiffening=True)
     exact = FlexibleArmModel(cantilever(4), geometric_stiffening="exact")
     np.testing.assert_allclose(exact.natural_frequencies(clamped=True),
@@ -202,9 +203,26 @@ def test_indefinite_second_order_mass_gives_a_clear_error():
     """The paper arm (no hub inertia) under gravity with second-order stiffening: the modal
     analysis at the sagged equilibrium says what to do instead of failing inside LAPACK."""
     from flexarm_ocp.core.errors import ModelInputError
-    m = FlexibleArmModel("paper", geometric_stiffening=True)
+    m = FlexibleArmModel("paper", geometric_stiffening="second-order")
     with pytest.raises(ModelInputError) as info:
         m.natural_frequencies()
     assert "geometric_stiffening='exact'" in str(info.value)
     exact = FlexibleArmModel("paper", geometric_stiffening="exact")
     assert exact.natural_frequencies()[0] > 0
+
+
+def test_default_model_is_stiffened_and_switches_to_exact_where_needed():
+    """The default is the geometrically consistent model.  Where its second-order form has an
+    indefinite M under the arm's static sag (the paper arm: no hub inertia, 6 % sag) it uses the
+    exact inextensible kinematics, says so once, and its modes are well posed; with a hub
+    (M stays positive definite) it keeps the cheaper second-order form."""
+    from flexarm_ocp.core.errors import StiffeningNote
+    with pytest.warns(StiffeningNote, match="indefinite mass matrix") as rec:
+        m = FlexibleArmModel("paper", elements=8)
+    assert len(rec) == 1
+    assert m.stiffening == "exact" and "exact" in m.stiffening_note
+    assert m.natural_frequencies()[0] > 0
+    hub = FlexibleArmModel(fa.load_arm("paper").with_link(0, hub_inertia=0.1), elements=8)
+    assert hub.stiffening == "second-order" and hub.stiffening_note == ""
+    assert FlexibleArmModel("lab-rig", elements=4).stiffening == "second-order"
+    assert FlexibleArmModel("paper", geometric_stiffening=False).stiffening == "off"

@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 
-from ..core.errors import FlexarmError
+from ..core.errors import FlexarmError, FlexarmWarning, StiffeningNote
+from ..core.validation import one_line
 from . import modes_cmd
 from . import presets_cmd
 from . import lqr_cmd
@@ -30,7 +32,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _arm_argument(p):
-    p.add_argument("arm", nargs="?", default="paper", metavar="ARM",
+    p.add_argument("arm", nargs="?", default=None, metavar="ARM",
                    help="preset name (see 'flexarm presets') or TOML file (default: paper)")
 
 
@@ -70,7 +72,18 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default", FlexarmWarning)  # each warning once
+            shown = warnings.showwarning
+
+            def show(message, category, *rest, **kw):
+                if issubclass(category, StiffeningNote):
+                    return None   # a model choice: the command's report names the stiffening
+                if not issubclass(category, FlexarmWarning):
+                    return shown(message, category, *rest, **kw)
+                print(f"flexarm {args.command}: warning: {one_line(message)}", file=sys.stderr)
+            warnings.showwarning = show
+            return int(args.run(args) or 0)
     except FlexarmError as exc:
         print(f"flexarm {args.command}: error: {exc}", file=sys.stderr)
         return 2

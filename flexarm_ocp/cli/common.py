@@ -182,9 +182,9 @@ def check_output_path(path: str, what: str) -> None:
 
 
 def _stiffening(text):
-    if text != "exact":
-        raise argparse.ArgumentTypeError(f"{text!r}: give no value, or 'exact'")
-    return "exact"
+    if text not in ("exact", "second-order"):
+        raise argparse.ArgumentTypeError(f"{text!r}: give no value, 'exact' or 'second-order'")
+    return text
 
 
 def add_model_options(p):
@@ -197,11 +197,16 @@ def add_model_options(p):
     """
     p.add_argument("--elements", type=positive_int("--elements"), metavar="N",
                    help="elements per link (overrides the arm file)")
-    p.add_argument("--stiffening", nargs="?", const=True, default=False,
-                   type=_stiffening, metavar="exact",
-                   help="include geometric (centrifugal) stiffening; '--stiffening exact' also "
-                        "keeps its exact higher-order kinetic terms (slower; M stays positive "
-                        "definite under large sag without hub inertia)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--stiffening", nargs="?", const=True, default=None,
+                   type=_stiffening, metavar="exact|second-order",
+                   help="the geometrically consistent model (the default): geometric "
+                        "(centrifugal) stiffening to second order, switching to the exact "
+                        "inextensible kinematics where the second-order mass matrix is "
+                        "indefinite; 'exact' always, 'second-order' never switches")
+    g.add_argument("--no-stiffening", dest="stiffening", action="store_false",
+                   help="the paper's unstiffened model (neglects the foreshortening: only for "
+                        "slow joints and small sag; a run outside that range warns)")
     p.add_argument("--modes", type=positive_int("--modes"), metavar="K",
                    help="modal reduction: keep K clamped modes per link")
 
@@ -218,5 +223,6 @@ def build_model(args):
     -------
     (Arm, FlexibleArmModel)
     """
-    arm = load_arm(args.arm, elements=args.elements)
-    return arm, FlexibleArmModel(arm, geometric_stiffening=args.stiffening, modes=args.modes)
+    arm = load_arm(args.arm or "paper", elements=args.elements)
+    stiffening = True if args.stiffening is None else args.stiffening
+    return arm, FlexibleArmModel(arm, geometric_stiffening=stiffening, modes=args.modes)

@@ -48,7 +48,7 @@ def run(args) -> int:
     if args.json:
         print_json({"arm": arm.name, "elements": list(arm.n_elements),
                     "clamped": bool(args.clamped),
-                    "geometric_stiffening": args.stiffening, "modes": model.modes,
+                    "stiffening": model.stiffening, "modes": model.modes,
                     "angles_rad": [float(a) for a in res.q[model.joint_indices]],
                     "gravity": bool(not args.no_gravity and arm.gravity > 0),
                     "frequencies_hz": [float(f) for f in hz],

@@ -111,6 +111,9 @@ def run(args) -> int:
     for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
         if path and path != "none":
             check_output_path(path, opt)
+    paper_run = args.arm is None and args.stiffening is None
+    if paper_run:   # no arm and no model choice: the paper's run, on the paper's model
+        args.stiffening = False
     arm, model = build_model(args)
     angles = np.zeros(model.n_joints) if args.theta0 is None else args.theta0
     x0 = np.zeros(model.nx)
@@ -134,13 +137,16 @@ def run(args) -> int:
     if args.animate:
         res.animate(args.animate)
     report = res.summary()
+    report["stiffening"] = model.stiffening
     undamped = all(l.damping == 0 and l.joint_friction == 0 for l in arm.links)
     if not (undamped and torque is None and motion is None):
         report["energy_drift"] = None
     if args.json:
         print_json(report)
     else:
-        print(f"{arm.name}: {res.message}; {res.steps} steps in {res.wall_time:.2f} s; "
+        kind = ("the paper's run on the paper's unstiffened model (--stiffening for the "
+                "geometrically consistent one)" if paper_run else f"stiffening {model.stiffening}")
+        print(f"{arm.name}, {kind}: {res.message}; {res.steps} steps in {res.wall_time:.2f} s; "
               f"max tip deflection {1e3 * res.max_tip_deflection:.3f} mm; wrote {args.out}"
               + (f" and {args.plot}" if args.plot and args.plot != "none" else ""))
     return 0 if res.success else 1

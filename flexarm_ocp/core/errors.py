@@ -16,3 +16,15 @@ class ArmConfigError(FlexarmError, ValueError):
 
 class ModelInputError(FlexarmError, ValueError):
     """A model, simulation or planning call got an argument of the wrong shape or value."""
+
+
+class FlexarmWarning(UserWarning):
+    """A result that is computed but may be outside the validity of the chosen model (for
+    example the paper's unstiffened model on a fast or sagging arm).  The command line prints
+    it as one line on stderr."""
+
+
+class StiffeningNote(FlexarmWarning):
+    """The default stiffened model switched to the exact inextensible kinematics (a model
+    choice, recorded in ``model.stiffening_note``; the command line reports the model's
+    ``stiffening`` in its summary instead of printing this)."""

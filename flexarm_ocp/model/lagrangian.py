@@ -32,22 +32,29 @@ first-order theory does, can make M indefinite for a link with no hub inertia an
 (there a rigid rotation of the frame is nearly cancelled by a linear deflection, and along that
 direction the dropped terms are of the same order as the kept ones).
 
-Lagrange's equations are then formed by automatic differentiation:
-M(q) = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇, and M q̈ + f = B τ.
+Lagrange's equations M(q) = ∂²T/∂q̇², f = (∂p/∂q) q̇ − ∂T/∂q + ∂V/∂q + D q̇ with p = ∂T/∂q̇,
+M q̈ + f = B τ, are assembled from the structure of T (each term κ(q) V_a·V_b, V = A q̇ the rate of
+some Y(q), contributes in closed form), which gives the same expressions as automatic
+differentiation of T at a fraction of the graph size (docs/formulation.md §F5; a test compares
+them with CasADi's AD of the model's own T, V_g and V_e to 1e-12).
 """
 from __future__ import annotations
+
+import warnings
 
 import casadi as ca
 import numpy as np
 
 from .arm import Arm
 from .presets import load_arm
-from ..core.errors import ModelInputError
+from ..core.errors import ModelInputError, StiffeningNote
 from ..core.validation import vector
 from ..numerics.factorization import cholesky_solve
 from ..numerics.fastcall import FastFunction
-from .fem import element_foreshortening_quadrature, element_geometric, link_matrices
+from .fem import link_matrices
+from .foreshortening import _block, _columns, _quadratic, _rows, exact_terms
 from .reduction import parse_modes, reduce_links
+from .validity import mass_matrix_positive_under_sag
 from .queries import ModelQueries
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -72,12 +79,21 @@ class FlexibleArmModel(ModelQueries):
     ----------
     arm : Arm or str
         The arm description, or a preset name / TOML path passed to :func:`load_arm`.
-    geometric_stiffening : bool or 'exact', optional
-        Include the foreshortening of inextensible links (centrifugal stiffening): True keeps
-        it to second order inside each link (consistent first-order theory, cheap); 'exact'
-        also keeps the higher-order kinetic terms ∫ρs², ∫ρṡ², ∫ρ(wṡ − sẇ), so that M(q) is
-        positive definite at every configuration (needed for a link without hub inertia under
-        a large static sag), at about 20× the evaluation cost of the full FE model.
+    geometric_stiffening : bool, 'exact' or 'second-order', optional
+        The foreshortening of inextensible links (centrifugal stiffening; docs/formulation.md
+        §F4). True (default): the geometrically consistent model, kept to second order inside
+        each link (consistent first-order theory, cheap); where that makes M(q) indefinite under
+        the arm's static sag (a link without hub inertia sagging far) the model switches to
+        'exact' by itself, says so once (a :class:`~flexarm_ocp.core.errors.StiffeningNote`
+        warning, which the command line does not print: its reports name the stiffening) and
+        records why in ``stiffening_note``. 'exact' also keeps the higher-order kinetic terms
+        ∫ρs², ∫ρṡ², ∫ρ(wṡ − sẇ), so that M(q) is positive definite at every configuration, at
+        several times the evaluation cost. False: the paper's unstiffened floating-frame model,
+        which neglects the foreshortening: right only while the joints turn slowly against the
+        first clamped frequency and the static sag is small (:mod:`flexarm_ocp.model.validity`;
+        simulate and plan warn outside that range). 'second-order': the second-order model
+        without the automatic switch (cheapest stiffened model; its M(q) may be indefinite at
+        large deflections).
     modes : int or sequence of int, optional
         Replace each link's nodal coordinates by its first k clamped modes
         (see :mod:`flexarm_ocp.model.reduction`); one count for all links or one per link.
@@ -126,29 +142,50 @@ class FlexibleArmModel(ModelQueries):
         ``model.xdot(x, tau)`` returns ẋ as an ndarray.
     """
 
-    def __init__(self, arm, geometric_stiffening=False, modes=None, elements=None):
+    def __init__(self, arm, geometric_stiffening=True, modes=None, elements=None):
         if not isinstance(arm, Arm):
             arm = load_arm(arm)
         if elements is not None:
             arm = arm.with_elements(elements)
         if not (isinstance(geometric_stiffening, (bool, np.bool_))
-                or geometric_stiffening == "exact"):
+                or geometric_stiffening in ("exact", "second-order")):
             raise ModelInputError(f"geometric_stiffening = {geometric_stiffening!r}: "
-                                  "must be True, False or 'exact'")
+                                  "must be True, False, 'exact' or 'second-order'")
         self.arm = arm
-        self.exact_foreshortening = geometric_stiffening == "exact"
-        self.geometric_stiffening = self.exact_foreshortening or bool(geometric_stiffening)
         full = [link_matrices(l.length, l.mass_per_length, l.EI, l.elements)
                 for l in arm.links]
         self.full_links = full
         self.modes = parse_modes(modes, len(full), [lm.n_dof for lm in full])
         self.links = full if self.modes is None else reduce_links(arm, full, self.modes)
         self._layout()
+        self._build(geometric_stiffening == "exact", bool(geometric_stiffening))
+        self.stiffening_note = ""
+        auto = isinstance(geometric_stiffening, (bool, np.bool_)) and bool(geometric_stiffening)
+        if auto and not mass_matrix_positive_under_sag(self):
+            # the second-order foreshortening is not well posed here (docs/formulation.md §F4)
+            self._build(True, True)
+            self.stiffening_note = (
+                "the second-order stiffened model has an indefinite mass matrix under this "
+                "arm's static sag (a link with little hub inertia sagging far): using the exact "
+                "inextensible kinematics (geometric_stiffening='exact') instead")
+            warnings.warn(f"{arm.name}: {self.stiffening_note}", StiffeningNote, stacklevel=2)
+
+    def _build(self, exact, stiffened):
+        """Build the symbolic model: kinematics, energies, Lagrange's equations, functions."""
+        self.exact_foreshortening = bool(exact)
+        self.geometric_stiffening = bool(exact or stiffened)
+        self._caches = {}
         self._kinematics()
         self._energies()
         self._equations()
         self._functions()
-        self._caches = {}
+
+    @property
+    def stiffening(self):
+        """str: ``'off'`` (the paper's model), ``'second-order'`` or ``'exact'``."""
+        if not self.geometric_stiffening:
+            return "off"
+        return "exact" if self.exact_foreshortening else "second-order"
 
     # ------------------------------------------------------------------ layout
     def _layout(self):
@@ -189,56 +226,84 @@ class FlexibleArmModel(ModelQueries):
         self.dq = ca.SX.sym("dq", self.nq)
         self.x = ca.vertcat(self.q, self.dq)
         self.tau = ca.SX.sym("tau", self.n_joints)
-        q = self.q
-        r = ca.SX.zeros(2)
+        q, dq, nq = self.q, self.dq, self.nq
+        # the chain of bases r_O,i+1 = r_Oi + R_i e_i (docs/formulation.md §F2); for
+        # Lagrange's equations (§F5) each tip vector e_i also in its own frame: J̃ with
+        # ∂(R_i e_i)/∂q = R_i J̃ and ã = R_iᵀ d²(R_i e_i)/dt² at q̈ = 0 (α_i = cᵀq + const)
+        r, v = ca.SX.zeros(2), ca.SX.zeros(2)
+        c = np.zeros(nq)
         alpha = ca.SX(0)
         prev_slope = ca.SX(0)
-        self._bases, self._angles = [], []
+        self._bases, self._angles, self._chain = [], [], []
         for i, lm in enumerate(self.links):
+            s = self.elastic_slices[i]
             alpha = alpha + prev_slope + q[self.joint_indices[i]]
+            c[self.joint_indices[i]] = 1.0
+            cs = _sparse(c)
+            omega = ca.mtimes(cs.T, dq)
+            w, dw = q[s], dq[s]
+            tip_w = _sparse(lm.tip_w)
+            along, d_along, dd_along = lm.length, ca.SX(1, lm.n_dof), 0
+            if self.geometric_stiffening:
+                Gw = ca.mtimes(_sparse(lm.G), w)
+                along = along - 0.5 * ca.dot(w, Gw)  # foreshortened tip, s(L) (§F4)
+                d_along, dd_along = -Gw.T, -_quadratic(lm.G, dw)
+            R = _rot(alpha)
+            e = ca.vertcat(along, ca.dot(tip_w, w))
+            E = ca.vertcat(d_along, ca.SX(tip_w.T))      # ∂e/∂w
+            Se, de = ca.mtimes(_S, e), ca.mtimes(E, dw)
             self._bases.append(r)
             self._angles.append(alpha)
-            w = q[self.elastic_slices[i]]
-            along = lm.length
-            if self.geometric_stiffening:
-                along = along - 0.5 * ca.bilin(_sparse(lm.G), w, w)  # foreshortened tip, s(L)
-            r = r + ca.mtimes(_rot(alpha), ca.vertcat(along, ca.dot(lm.tip_w, w)))
+            self._chain.append(dict(
+                c=cs, omega=omega, R=R, v=v, J=ca.mtimes(Se, cs.T) + _columns(E, s, nq),
+                acc=-omega**2 * e + 2 * omega * ca.mtimes(_S, de) + ca.vertcat(dd_along, 0)))
+            r = r + ca.mtimes(R, e)
+            v = v + ca.mtimes(R, omega * Se + de)
+            c[s] += lm.tip_slope
             prev_slope = ca.dot(lm.tip_slope, w)
+        self._tip = dict(c=_sparse(c), omega=ca.mtimes(_sparse(c).T, dq))
         self.tip_position = r
         self.tip_angle = alpha + prev_slope
         self.tip_deflection = ca.dot(self.links[-1].tip_w, q[self.elastic_slices[-1]])
-        self.tip_velocity = ca.jtimes(r, q, self.dq)
+        self.tip_velocity = v
 
     # ---------------------------------------------------------------- energies
     def _energies(self):
-        q, dq, g = self.q, self.dq, self.arm.gravity
+        q, dq, g, nq = self.q, self.dq, self.arm.gravity, self.nq
         T = ca.SX(0)
         Vg = ca.SX(0)
         Ve = ca.SX(0)
+        self._terms = []
         for i, (lm, link) in enumerate(zip(self.links, self.arm.links)):
-            w = q[self.elastic_slices[i]]
-            dw = dq[self.elastic_slices[i]]
-            rO, alpha = self._bases[i], self._angles[i]
-            drO = ca.jtimes(rO, q, dq) if i > 0 else ca.SX.zeros(2)
-            dalpha = ca.jtimes(alpha, q, dq)
-            R = _rot(alpha)
-            P = ca.vertcat(lm.first_moment, ca.dot(lm.a, w))   # ∫ρ p dX
-            dP = ca.vertcat(0, ca.dot(lm.a, dw))                # ∫ρ ṗ dX
-            rotary = lm.second_moment + ca.bilin(_sparse(lm.M), w, w)    # ∫ρ |p|² dX
-            moment = ca.dot(lm.b, dw)                           # ∫ρ (p × ṗ) = ∫ρ X ẇ
-            relative = ca.bilin(_sparse(lm.M), dw, dw)                   # ∫ρ |ṗ|²
-            if self.geometric_stiffening:
-                P[0] -= 0.5 * ca.bilin(_sparse(lm.A0), w, w)             # −∫ρ s
-                dP[0] -= ca.bilin(_sparse(lm.A0), w, dw)                 # −∫ρ ṡ
-                rotary -= ca.bilin(_sparse(lm.A1), w, w)                 # −2∫ρ X s
+            s = self.elastic_slices[i]
+            w, dw = q[s], dq[s]
+            rO, alpha, ch = self._bases[i], self._angles[i], self._chain[i]
+            drO, dalpha, R = ch["v"], ch["omega"], ch["R"]
+            a, k = _sparse(lm.a), lm.n_dof
+            # P = ∫ρ p dX in the link frame, ∂P/∂w = D, P̈ at q̈ = 0 (docs/formulation.md §F3)
+            P = ca.vertcat(lm.first_moment, ca.dot(a, w))
+            D0, ddP0 = ca.SX(1, k), 0
+            Mw = ca.mtimes(_sparse(lm.M - lm.A1 if self.geometric_stiffening else lm.M), w)
+            rotary = lm.second_moment + ca.dot(w, Mw)           # ∫ρ |p|² dX (− 2∫ρ X s)
+            d_rotary = 2 * Mw                                   # its gradient in w
+            moment = _sparse(lm.b)                              # ∫ρ (p × ṗ) = moment · ẇ
+            relative = ca.bilin(_sparse(lm.M), dw, dw)          # ∫ρ |ṗ|²
+            exact = None
+            if self.geometric_stiffening:                       # §F4
+                A0w = ca.mtimes(_sparse(lm.A0), w)
+                P[0] -= 0.5 * ca.dot(w, A0w)                    # −∫ρ s
+                D0, ddP0 = -A0w.T, -_quadratic(lm.A0, dw)
             if self.exact_foreshortening:
-                s2, sd2, cross = _foreshortening_terms(lm, w, dw)
-                rotary += s2                                    # +∫ρ s²
-                relative += sd2                                 # +∫ρ ṡ²
-                moment += cross                                 # +∫ρ (w ṡ − s ẇ)
-            v_rel = dalpha * ca.mtimes(_S, P) + dP
-            T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(drO, ca.mtimes(R, v_rel))
-                        + dalpha**2 * rotary + 2 * dalpha * moment + relative)
+                exact = _foreshortening_terms(lm, w, dw, dalpha)
+                rotary += exact.s2                              # +∫ρ s²
+                relative += exact.sd2                           # +∫ρ ṡ²
+                moment = moment + exact.h                       # +∫ρ (w ṡ − s ẇ)
+            # Rᵀ d/dt (R P) = α̇ S P + Ṗ; ∂(R P)/∂q = R Z̃, and Rᵀ d²(R P)/dt² at q̈ = 0
+            D = ca.vertcat(D0, ca.SX(a.T))
+            SP, dP = ca.mtimes(_S, P), ca.mtimes(D, dw)
+            T += 0.5 * (lm.mass * ca.sumsqr(drO) + 2 * ca.dot(ca.mtimes(R.T, drO),
+                                                               dalpha * SP + dP)
+                        + dalpha**2 * rotary + 2 * dalpha * ca.dot(moment, dw) + relative)
             Vg += g * (lm.mass * rO[1] + ca.sin(alpha) * P[0] + ca.cos(alpha) * P[1])
             Ve += 0.5 * ca.bilin(_sparse(lm.K), w, w)
             # hub (motor) at joint i: point mass at the base, rotor turning with the link frame
@@ -247,35 +312,81 @@ class FlexibleArmModel(ModelQueries):
                 Vg += g * link.hub_mass * rO[1]
             if link.hub_inertia:
                 T += 0.5 * link.hub_inertia * dalpha**2
+                rotary = rotary + link.hub_inertia
+            self._terms.append(dict(
+                mass=lm.mass + link.hub_mass, Z=ca.mtimes(SP, ch["c"].T) + _columns(D, s, nq),
+                z_acc=-dalpha**2 * P + 2 * dalpha * ca.mtimes(_S, dP) + ca.vertcat(ddP0, 0),
+                rotary=rotary, d_rotary=d_rotary, moment=moment, exact=exact))
         pay = self.arm.payload
-        dtip_angle = ca.jtimes(self.tip_angle, q, dq)
         # zero coefficients are skipped: SX keeps 0·f(q) in the graph, and the payload terms
         # would make the mass matrix structurally dense in modal coordinates
         if pay.mass:
             T += 0.5 * pay.mass * ca.sumsqr(self.tip_velocity)
             Vg += g * pay.mass * self.tip_position[1]
         if pay.inertia:
-            T += 0.5 * pay.inertia * dtip_angle**2
+            T += 0.5 * pay.inertia * self._tip["omega"]**2
         self.kinetic_energy = T
         self.gravity_energy = Vg
         self.elastic_energy = Ve
 
     # --------------------------------------------------------------- equations
     def _equations(self):
-        q, dq = self.q, self.dq
-        T = self.kinetic_energy
-        V = self.gravity_energy + self.elastic_energy
-        p = ca.gradient(T, dq)
-        self.mass_matrix = ca.jacobian(p, dq)
-        D = np.zeros((self.nq, self.nq))
-        for i, (lm, link) in enumerate(zip(self.links, self.arm.links)):
-            j = self.joint_indices[i]
-            D[j, j] = link.joint_friction
-            s = self.elastic_slices[i]
-            D[s, s] = link.damping * lm.K  # stiffness-proportional structural damping
+        """M(q) = ∂²T/∂q̇² and f(q, q̇) from the structure of T (docs/formulation.md §F5).
+
+        A term κ(q) V_a·V_b of T, V = A q̇ the rate of some Y(q) (A = ∂Y/∂q), adds
+        κ (A_aᵀA_b + A_bᵀA_a) to M and κ (A_aᵀŸ_b + A_bᵀŸ_a) + κ̇ (A_aᵀV_b + A_bᵀV_a)
+        − ∇κ V_a·V_b to (∂p/∂q) q̇ − ∂T/∂q (Ÿ at q̈ = 0), so no derivative of T is formed.
+        The bases enter through each link's tip vector in its own frame, from the tip inwards
+        (μ_k the mass beyond link k's tip): C̃_k = Σ_{l>k} R_kᵀR_l (μ_l J̃_l + Z̃_l).
+        """
+        q, dq, nq, n = self.q, self.dq, self.nq, self.n_joints
+        pay, ch, tm = self.arm.payload, self._chain, self._terms
+        mu = [sum(t["mass"] for t in tm[k + 1:]) + pay.mass for k in range(n)]
+        acc = [ca.SX.zeros(2)]                  # base accelerations at q̈ = 0, world frame
+        for k in range(n):
+            acc.append(acc[-1] + ca.mtimes(ch[k]["R"], ch[k]["acc"]))
+        F = [pay.mass * acc[n]]                 # Σ_{i>k} (m_i r̈_Oi + z̈_i) + m_p r̈_tip
+        for k in reversed(range(1, n)):
+            F.insert(0, F[0] + tm[k]["mass"] * acc[k] + ca.mtimes(ch[k]["R"], tm[k]["z_acc"]))
+        M = ca.SX(nq, nq)   # only its lower triangle is used (mirrored at the end)
+        f = ca.SX(nq, 1)
+        D = np.zeros((nq, nq))
+        C = None
+        for k in reversed(range(n)):
+            s, J, R, Z = self.elastic_slices[k], ch[k]["J"], ch[k]["R"], tm[k]["Z"]
+            D[self.joint_indices[k], self.joint_indices[k]] = self.arm.links[k].joint_friction
+            D[s, s] = self.arm.links[k].damping * self.links[k].K  # structural damping
+            B = Z + mu[k] * J if mu[k] else Z
+            if mu[k]:
+                M += ca.mtimes((mu[k] * J).T, J)
+                f += ca.mtimes(J.T, ca.mtimes(R.T, F[k]))
+            if C is not None:
+                JC = ca.mtimes(J.T, C)
+                M += JC + JC.T
+            if k > 0:
+                f += ca.mtimes(Z.T, ca.mtimes(R.T, acc[k]))
+                C = ca.mtimes(ca.mtimes(ch[k - 1]["R"].T, R), B if C is None else B + C)
+            if self.arm.gravity:   # ∂V_g/∂q, V_g = g Σ_k (μ_k R_k e_k + R_k P_k)_y
+                f += self.arm.gravity * ca.mtimes(B.T, R[1, :].T)
+            # ½ I_r(w) α̇² + α̇ moment·ẇ + ½ ẇᵀ M ẇ (+ the exact terms, §F4)
+            c, omega, dw = ch[k]["c"], ch[k]["omega"], dq[s]
+            cm = ca.mtimes(c, _rows(tm[k]["moment"], s, nq).T)
+            M += tm[k]["rotary"] * ca.mtimes(c, c.T) + cm + cm.T
+            block = _sparse(self.links[k].M)
+            rate = omega * ca.dot(tm[k]["d_rotary"], dw)
+            force = ca.mtimes(_sparse(self.links[k].K), q[s]) - 0.5 * omega**2 * tm[k]["d_rotary"]
+            if tm[k]["exact"] is not None:
+                block = block + tm[k]["exact"].Q
+                rate += tm[k]["exact"].rate
+                force += tm[k]["exact"].force
+            M += _block(block, s, nq)
+            f += c * rate + _rows(force, s, nq)
+        if pay.inertia:
+            M += pay.inertia * ca.mtimes(self._tip["c"], self._tip["c"].T)
         self.damping_matrix = D
-        self.bias = (ca.jtimes(p, q, dq) - ca.gradient(T, q) + ca.gradient(V, q)
-                     + ca.mtimes(_sparse(D), dq))
+        M = ca.tril(M)
+        self.mass_matrix = M + ca.tril(M, False).T
+        self.bias = f + ca.mtimes(_sparse(D), dq)
 
     def _functions(self):
         x, tau = self.x, self.tau
@@ -284,7 +395,7 @@ class FlexibleArmModel(ModelQueries):
         M, f = self.mass_matrix, self.bias
         resid = ca.mtimes(M, a) + f - ca.mtimes(B, tau)
         self.implicit_dynamics = ca.Function("implicit_dynamics", [x, a, tau], [resid],
-                                             ["x", "a", "tau"], ["residual"])
+                                             ["x", "a", "tau"], ["residual"], {"cse": True})
         Mc, rhs = ca.cse([M, ca.mtimes(B, tau) - f])  # merge repeated subexpressions
         self.mass_and_rhs = ca.Function("mass_and_rhs", [x, tau], [Mc, rhs],
                                         ["x", "tau"], ["M", "rhs"])
@@ -362,48 +473,21 @@ class FlexibleArmModel(ModelQueries):
 
     def __repr__(self):
         extra = ""
-        if self.geometric_stiffening:
-            extra = ", geometric_stiffening=" + ("'exact'" if self.exact_foreshortening
-                                                 else "True")
+        if not self.geometric_stiffening:
+            extra = ", geometric_stiffening=False"
+        elif self.exact_foreshortening:
+            extra = ", geometric_stiffening='exact'"
         if self.modes is not None:
             extra += f", modes={self.modes}"
         return (f"FlexibleArmModel({self.arm.name!r}, links={self.n_joints}, "
                 f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq}{extra})")
 
 
-def _foreshortening_terms(lm, w, dw):
-    """Exact higher-order integrals of the inextensible link's kinematics (SX).
-
-    With s(X) = ½∫₀ˣ w'² dξ accumulated element by element (its value at each element's start
-    plus the local ½ w_eᵀ G(x) w_e) and 6 Gauss points per element (exact, see
-    :func:`~flexarm_ocp.model.fem.element_foreshortening_quadrature`).
-
-    Returns
-    -------
-    s2, sd2, cross : SX
-        ∫ρ s² dX, ∫ρ ṡ² dX and ∫ρ (w ṡ − s ẇ) dX.
-    """
-    n, l = lm.n_elements, lm.length / lm.n_elements
-    _, wg, phi, Gx = element_foreshortening_quadrature(l)
-    Ge = ca.DM(element_geometric(l))   # G over the whole element
-    basis = ca.DM(lm.basis)
-    wn = ca.vertcat(0, 0, ca.mtimes(basis, w))   # nodal values, clamped base first
-    dwn = ca.vertcat(0, 0, ca.mtimes(basis, dw))
-    s0, sd0 = ca.SX(0), ca.SX(0)
-    s2, sd2, cross = ca.SX(0), ca.SX(0), ca.SX(0)
-    for e in range(n):
-        we, dwe = wn[2 * e:2 * e + 4], dwn[2 * e:2 * e + 4]
-        for p in range(wg.size):
-            G = ca.DM(Gx[p])
-            sp = s0 + 0.5 * ca.bilin(G, we, we)
-            sdp = sd0 + ca.bilin(G, we, dwe)
-            wp, dwp = ca.dot(ca.DM(phi[p]), we), ca.dot(ca.DM(phi[p]), dwe)
-            s2 += wg[p] * sp**2
-            sd2 += wg[p] * sdp**2
-            cross += wg[p] * (wp * sdp - sp * dwp)
-        s0 = s0 + 0.5 * ca.bilin(Ge, we, we)
-        sd0 = sd0 + ca.bilin(Ge, we, dwe)
-    return lm.rho * s2, lm.rho * sd2, lm.rho * cross
+def _foreshortening_terms(lm, w, dw, omega):
+    """Exact higher-order integrals of the inextensible link, ∫ρ s², ∫ρ ṡ², ∫ρ (w ṡ − s ẇ),
+    and what they add to M and f (docs/formulation.md §F4, §F5): an
+    :class:`~flexarm_ocp.model.foreshortening.ExactTerms`."""
+    return exact_terms(lm, w, dw, omega)
 
 
 #: models with at most this many coordinates solve M a = rhs symbolically (SX Cholesky)

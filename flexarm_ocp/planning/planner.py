@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import contextvars
 import time
+import warnings
 
 import numpy as np
 
-from ..core.errors import FlexarmError
+from ..core.errors import FlexarmError, FlexarmWarning
+from ..model.validity import unstiffened_validity_messages
 from .collocation import Settings, Transcription
 from .guess import flexible_guess, flexible_scales
 from .request import DEFAULT_WEIGHTS, PlanInputError, check_holding_torques, validate
@@ -73,7 +75,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         An earlier plan of the same arm: its trajectory is the initial guess (and, for the same
         grid, its multipliers warm-start IPOPT).
     verify : bool, optional
-        Replay the planned torques on a finer model (twice the elements, stiffening on) and
+        Replay the planned torques on a finer model (twice the elements, the same kind of
+        stiffening as ``model``) and
         report residual vibration, tracking and final tip errors.
     baseline : bool, optional
         Also plan the rigid arm for the same motion and replay it the same way.
@@ -117,6 +120,10 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         out.solve_time += pre.solve_time
     result = PlanResult.build(model, pm, to_user, req, out, T_min, bounds.constrained,
                               verify=verify, baseline=baseline, total_start=t_start)
+    if result.success:
+        rate = np.max(np.abs(result.x[:, model.nq + model.joint_indices]), initial=0.0)
+        for msg in unstiffened_validity_messages(pm, rate):
+            warnings.warn(msg, FlexarmWarning, stacklevel=2)
     if not result.success and not req.free_time and T_min is not None \
             and "Infeasible" in result.status and not _NESTED.get():
         _suggest_duration(result, model, req, max_iter, plan_modes)

@@ -92,7 +92,7 @@ class PlanResult:
     verification_model : FlexibleArmModel or None
         The model of the replay.
     verification_note : str
-        Empty, or why the replay model differs from the usual one (stiffening off).
+        Empty, or how the replay model's stiffening differs from the planning model's.
     """
 
     success: bool = False
@@ -338,7 +338,8 @@ class PlanResult:
                 "objective": f(self.objective), "message": self.message,
                 "verification": (None if self.replay is None else
                                  self.verification_note or
-                                 "replayed on twice the elements with geometric stiffening")}
+                                 "replayed on twice the elements, stiffening "
+                                 f"{self.verification_model.stiffening}")}
 
     def fine_grid(self, dt=None):
         """Times, states and torques sampled every ``dt`` (default T/1000).

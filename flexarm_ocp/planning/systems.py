@@ -82,8 +82,8 @@ def planning_model(model, plan_modes="auto", h=None):
         k = resolved_modes(model, h)
     else:
         k = [min(int(plan_modes), n) for n in full]
-    stiff = "exact" if getattr(model, "exact_foreshortening", False) \
-        else model.geometric_stiffening
+    # the same kind of model as the user's, without a second switch (docs/formulation.md §F4)
+    stiff = {"off": False, "second-order": "second-order", "exact": "exact"}[model.stiffening]
     pm = FlexibleArmModel(model.arm, geometric_stiffening=stiff, modes=k)
     T = np.zeros((model.nq, pm.nq))
     T[model.joint_indices, pm.joint_indices] = 1.0

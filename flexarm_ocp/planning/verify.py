@@ -1,13 +1,14 @@
 """Built-in verification of a plan: open-loop replay on a finer model.
 
 The planned torques (continuous, piecewise linear on the interval grid, so a linear hold
-reproduces them exactly) drive a model with twice the elements per link and geometric
-stiffening on.  After the motion the final torque is held for ``hold`` seconds.  When the goal
-is an unstable equilibrium under constant torque (e.g. a link balanced upright under gravity)
-the joints are locked instead during the hold — as a brake or a stiff servo would hold them —
-since an open-loop hold would fall over and say nothing about vibration; the locked arm's
-free vibration is then computed exactly from its clamped modes (small-vibration theory about
-the goal's static equilibrium) instead of being integrated.
+reproduces them exactly) drive a model with twice the elements per link and the planning
+model's kind of stiffening (the default: the geometrically consistent model). After the motion
+the final torque is held for ``hold`` seconds. When the goal is an unstable equilibrium under
+constant torque (e.g. a link balanced upright under gravity) the joints are locked instead
+during the hold — as a brake or a stiff servo would hold them — since an open-loop hold would
+fall over and say nothing about vibration; the locked arm's free vibration is then computed
+exactly from its clamped modes (small-vibration theory about the goal's static equilibrium)
+instead of being integrated.
 
 Figures: residual vibration = peak |w_tip(t) − w_tip*| over [T, T + hold], with w_tip* the
 static tip deflection at the goal; tracking error = peak |θ(t) − θ_plan(t)| over [0, T];
@@ -15,11 +16,13 @@ final tip error = |tip(T) − tip*| (position, m).
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
+from ..core.errors import StiffeningNote
 from ..model.lagrangian import FlexibleArmModel
 from ..simulation.driver import simulate
 from ..simulation.results import SimulationResult
@@ -57,13 +60,12 @@ class Replay:
 
 
 def fine_model(model, start=None):
-    """The verification model: twice the elements per link, geometric stiffening on.
+    """The verification model: twice the elements per link, the planning model's stiffening.
 
-    The stiffening terms are kept to second order in the elastic coordinates (see
-    :mod:`flexarm_ocp.model`); for a link with almost no hub inertia sagging by several
-    percent of its length that truncation can make M(q) indefinite at the start (the dropped
-    quartic terms are what keeps T positive there).  Then the finer model without stiffening
-    is used, and ``note`` says so.
+    A plan is verified on the kind of model it was planned on (docs/formulation.md §F8): the
+    paper's unstiffened model, the exact inextensible kinematics, or the default second-order
+    stiffened model, which at twice the elements may switch to the exact kinematics by itself
+    where its mass matrix would be indefinite under the static sag (``note`` then says so).
 
     Parameters
     ----------
@@ -77,16 +79,23 @@ def fine_model(model, start=None):
     -------
     model : FlexibleArmModel
     note : str
-        Empty, or why stiffening is off.
+        Empty, or how the verification model differs from the planning model's kind.
     """
     arm = model.arm.with_elements([2 * n for n in model.arm.n_elements])
-    fine = FlexibleArmModel(arm, geometric_stiffening=True)
-    q0 = fine.static_equilibrium(start).q
-    M = fine.mass_at(q0)
-    if np.linalg.eigvalsh(0.5 * (M + M.T))[0] > 0:
-        return fine, ""
-    return (FlexibleArmModel(arm), "stiffening off in the replay: the second-order "
-            "stiffening terms make M(q) indefinite at this sagged start")
+    kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
+    with warnings.catch_warnings():   # the switch is reported in the note, not again
+        warnings.simplefilter("ignore", StiffeningNote)
+        fine = FlexibleArmModel(arm, geometric_stiffening=kind)
+    note = ""
+    if fine.stiffening != model.stiffening:
+        note = f"verified with stiffening {fine.stiffening}: {fine.stiffening_note}"
+    if fine.geometric_stiffening and not fine.exact_foreshortening:
+        M = fine.mass_at(fine.static_equilibrium(start).q)
+        if np.linalg.eigvalsh(0.5 * (M + M.T))[0] <= 0:
+            fine = FlexibleArmModel(arm, geometric_stiffening="exact")
+            note = ("verified with stiffening exact: the second-order mass matrix is "
+                    "indefinite at this sagged start")
+    return fine, note
 
 
 def _simulate(*args, **kw):

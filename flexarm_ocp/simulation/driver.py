@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
-from ..core.errors import ModelInputError
+from ..core.errors import FlexarmWarning, ModelInputError
 from ..core.validation import callable_or_none, not_allowed, one_line, positive
+from ..model.validity import unstiffened_validity_messages
 from .inputs import (PyFunction, blowup_check, checked, initial_state, interval_torque,
                      merge_breakpoints, motion_input, torque_samples, vector_function)
 from .integrators import METHODS, March, driven_acceleration, integrator_class
@@ -385,6 +387,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
              "step_size": req.grid[1] / req.sub if fixed else None}
     t_out = req.grid[:x.shape[0]]
     ok = failure is None
+    rates = np.abs(x[:, model.nq + model.joint_indices]) if x.size else np.zeros(1)
+    for msg in unstiffened_validity_messages(model, np.max(rates, initial=0.0)):
+        warnings.warn(msg, FlexarmWarning, stacklevel=2)
     return SimulationResult.from_model(model, t_out, x, tau, success=ok,
                                        message=f"reached t = {req.grid[-1]:g} s" if ok
                                        else failure,

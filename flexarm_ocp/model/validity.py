@@ -1,0 +1,154 @@
+"""Where a model's simplifications hold (docs/formulation.md §F4).
+
+The paper's floating-frame model without foreshortening (``geometric_stiffening=False``) is a
+linearization of the link kinematics: it misses the centrifugal (Southwell) stiffening of a
+link turning at a rate Ω, which shifts its frequencies by a relative amount of order
+(Ω/ω₁)², and the coupling of a static sag w into the rotary inertia, of relative order
+(w/L)².  Here those two numbers are estimated, so that a run of the unstiffened model outside
+its validity can say so; and the second-order stiffened model is checked for a positive
+definite mass matrix under the arm's static sag (it can fail for a link without hub inertia
+under a large sag, where only the exact inextensible kinematics is well posed).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["RATE_FRACTION", "SAG_FRACTION", "linear_sag", "sag_ratio",
+           "first_clamped_frequency", "mass_matrix_positive_under_sag",
+           "unstiffened_validity_messages"]
+
+#: joint rates above this fraction of the first clamped frequency need the stiffened model
+RATE_FRACTION = 0.1
+#: static sags above this fraction of a link's length need the stiffened model
+SAG_FRACTION = 0.01
+
+
+def linear_sag(model):
+    """The linear static sag of the stretched arm (all joint angles zero) under gravity.
+
+    Solves K_ee δ_e = −∂V_g/∂q_e at q = 0, the elastic rows of the potential's gradient with the
+    joints held; zero without gravity.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+
+    Returns
+    -------
+    ndarray, shape (nq,)
+        The coordinates q = δ (joint angles zero).
+    """
+    q0 = np.zeros(model.nq)
+    if model.arm.gravity == 0 or model.elastic_indices.size == 0:
+        return q0
+    e = model.elastic_indices
+    _, _, Ke = (np.array(m) for m in model.modal_matrices(q0))
+    grad = np.array(model.potential_gradient(q0)).ravel()
+    q0[e] = np.linalg.solve(0.5 * (Ke + Ke.T)[np.ix_(e, e)], -grad[e])
+    return q0
+
+
+def sag_ratio(model, sag=None):
+    """The largest nodal deflection of each link's static sag over its length.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    sag : ndarray, optional
+        Coordinates of the sag, default :func:`linear_sag`.
+
+    Returns
+    -------
+    ndarray, shape (n_joints,)
+        max |w| / L per link (zero without gravity).
+    """
+    q = linear_sag(model) if sag is None else np.asarray(sag, dtype=float)
+    out = []
+    for s, lm in zip(model.elastic_slices, model.links):
+        w = lm.basis[0::2] @ q[s]   # nodal deflections (basis maps modal to nodal values)
+        out.append(float(np.max(np.abs(w), initial=0.0)) / lm.length)
+    return np.array(out)
+
+
+def first_clamped_frequency(model):
+    """The lowest natural frequency with every joint clamped, without gravity (rad/s).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+
+    Returns
+    -------
+    float
+    """
+    cache = model.cache("model")
+    if "first_clamped_frequency" not in cache:
+        w = model.natural_frequencies(clamped=True, gravity=False)
+        cache["first_clamped_frequency"] = float(w[0]) if len(w) else float("inf")
+    return cache["first_clamped_frequency"]
+
+
+def mass_matrix_positive_under_sag(model, factors=(1.0, 2.0)):
+    """Whether M(q) is positive definite at the static sag and at multiples of it.
+
+    A released arm swings through about twice its static sag, hence the default factors.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    factors : sequence of float, optional
+        Multiples of the linear sag at which M is checked.
+
+    Returns
+    -------
+    bool
+    """
+    sag = linear_sag(model)
+    if not np.any(sag):
+        return True
+    for f in factors:
+        M = model.mass_at(f * sag)
+        try:
+            np.linalg.cholesky(0.5 * (M + M.T))
+        except np.linalg.LinAlgError:
+            return False
+    return True
+
+
+def unstiffened_validity_messages(model, max_joint_rate=0.0):
+    """Why the unstiffened model may be wrong for a run, or nothing.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model (nothing is said for a stiffened one).
+    max_joint_rate : float or array_like, optional
+        The largest joint rate of the run (rad/s), one for all joints or one per joint.
+
+    Returns
+    -------
+    list of str
+        One message per violated limit, with the numbers.
+    """
+    if model.geometric_stiffening:
+        return []
+    out = []
+    ratio = sag_ratio(model)
+    if np.max(ratio, initial=0.0) > SAG_FRACTION:
+        i = int(np.argmax(ratio))
+        out.append(f"the static sag of link {i + 1} is {100 * ratio[i]:.2g} % of its length "
+                   f"(> {100 * SAG_FRACTION:g} %)")
+    rate = float(np.max(np.abs(np.atleast_1d(max_joint_rate)), initial=0.0))
+    w1 = first_clamped_frequency(model)
+    if rate > RATE_FRACTION * w1:
+        out.append(f"the joints turn at up to {rate:.3g} rad/s, {100 * rate / w1:.2g} % of the "
+                   f"first clamped frequency {w1:.3g} rad/s (> {100 * RATE_FRACTION:g} %)")
+    if out:
+        out = ["the unstiffened model (geometric_stiffening=False) neglects the foreshortening "
+               "of the links, and " + " and ".join(out) + ": use the "
+               "stiffened model (the default, geometric_stiffening=True; CLI: --stiffening)"]
+    return out
