@@ -135,6 +135,10 @@ def test_bad_top_level_exits_2(text, parts, tmp_path, capsys):
     (["modes", "--at", "1,2"], "angles"),
     (["modes", "nowhere.toml"], "neither a preset"),
     (["frobnicate"], "invalid choice"),
+    (["simulate", "--plot", "fig.xyz"], "--plot 'fig.xyz' is not allowed: the file name must end"),
+    (["simulate", "--animate", "anim.txt"], "--animate 'anim.txt' is not allowed"),
+    (["simulate", "--out", "run.txt"], "--out 'run.txt' is not allowed"),
+    (["plan", "--goal", "90deg", "--plot", "p.gif"], "--plot 'p.gif' is not allowed"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, part, capsys):
     with pytest.raises(SystemExit) as info:

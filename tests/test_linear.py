@@ -334,3 +334,16 @@ def test_custom_arm_without_torque_limit_uses_holding_torque_scale():
     assert res.R[0, 0] == pytest.approx(1.0 / eq.tau[0]**2)
     assert np.all(np.isinf(res.controller.limits))
     assert res.closed_loop_poles.real.max() < 0
+
+
+def test_lqr_weights_must_be_semidefinite_and_definite():
+    """A negative Q or a singular R has no LQR solution: refused, not designed."""
+    m = model("lab-rig", elements=1)
+    with pytest.raises(ModelInputError, match="Q is not allowed: must be symmetric positive "
+                                              "semidefinite"):
+        lqr(m, Q=-np.eye(m.nx))
+    with pytest.raises(ModelInputError, match="R is not allowed: must be symmetric positive "
+                                              "definite"):
+        lqr(m, R=0.0)
+    with pytest.raises(ModelInputError, match="R must be a finite"):
+        lqr(m, R="big")

@@ -78,6 +78,7 @@ def test_lqr_simulate_reports_lqr_and_pd_figures(capsys):
     (["--r", "1,2"], ["--r", "one per joint"]),
     (["--r", "-1"], ["--r", "> 0"]),
     (["--control-period", "-0.1"], ["--control-period"]),
+    (["--control-period", "0"], ["--control-period", "> 0"]),
     (["--at", "1,2"], ["angles", "2 values"]),
     (["--offset", "ten"], ["angle", "deg"]),
 ])

@@ -162,8 +162,18 @@ def print_json(obj) -> None:
     sys.stdout.write("\n")
 
 
+#: what each kind of output file may be called (suffixes)
+OUTPUT_SUFFIXES = {
+    "--out": (".csv",),
+    "--plot": (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff",
+               ".webp"),
+    "--animate": (".gif", ".mp4"),
+}
+
+
 def check_output_path(path: str, what: str) -> None:
-    """Fail early, before any work, if an output file cannot be written.
+    """Fail early, before any work, if an output file cannot be written or has a suffix its
+    option does not write (:data:`OUTPUT_SUFFIXES`).
 
     Parameters
     ----------
@@ -172,6 +182,10 @@ def check_output_path(path: str, what: str) -> None:
     what : str
         Option name for the message, e.g. ``--out``.
     """
+    allowed = OUTPUT_SUFFIXES.get(what)
+    if allowed and os.path.splitext(path)[1].lower() not in allowed:
+        raise UsageError(f"{what} {path!r} is not allowed: the file name must end with "
+                         + ", ".join(allowed))
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise UsageError(f"{what} {path!r}: folder {folder!r} does not exist")

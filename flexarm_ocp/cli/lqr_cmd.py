@@ -15,7 +15,7 @@ from .common import (UsageError, add_model_options, build_model, number_list, pa
 
 def _control_period(text):
     """``--control-period``: seconds > 0, or ``continuous``."""
-    if text.strip().lower() in ("continuous", "none", "0"):
+    if text.strip().lower() == "continuous":
         return None
     return positive_float("--control-period")(text)
 

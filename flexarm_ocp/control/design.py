@@ -137,15 +137,28 @@ def _period(control_period):
     return float(control_period)
 
 
-def _weights(n, M, what):
-    M = np.atleast_2d(np.asarray(M, dtype=float))
+def _weights(n, M, what, definite):
+    """A symmetric weight matrix from a matrix, a diagonal or a scalar: positive semidefinite
+    (Q) or positive definite (R), else one clear error."""
+    try:
+        M = np.atleast_2d(np.asarray(M, dtype=float))
+    except (TypeError, ValueError):
+        raise ModelInputError(f"{what} must be a finite {n}x{n} matrix or {n} diagonal "
+                              "values") from None
     if M.shape == (1, n) or M.shape == (n, 1) or (M.size == 1 and n == 1):
         M = np.diag(M.ravel())
     elif M.size == 1:
         M = np.eye(n) * float(M.ravel()[0])
     if M.shape != (n, n) or not np.all(np.isfinite(M)):
         raise ModelInputError(f"{what} must be a finite {n}x{n} matrix or {n} diagonal values")
-    return 0.5 * (M + M.T)
+    M = 0.5 * (M + M.T)
+    low = float(np.linalg.eigvalsh(M).min())
+    scale = max(float(np.abs(M).max()), 1e-300)
+    if (definite and low <= 1e-12 * scale) or (not definite and low < -1e-12 * scale):
+        kind = "positive definite" if definite else "positive semidefinite"
+        raise ModelInputError(f"{what} is not allowed: must be symmetric {kind} (its smallest "
+                              f"eigenvalue is {low:.3g})")
+    return M
 
 
 def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
@@ -197,8 +210,8 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
         rate_tolerance, d["tip_tolerance"],
         d["energy_tolerance"] if energy_tolerance is None else energy_tolerance,
         torque_scale)
-    Q = Qb if Q is None else _weights(model.nx, Q, "Q")
-    R = Rb if R is None else _weights(model.n_joints, R, "R")
+    Q = Qb if Q is None else _weights(model.nx, Q, "Q", definite=False)
+    R = Rb if R is None else _weights(model.n_joints, R, "R", definite=True)
     A, B = np.asarray(sys.A), np.asarray(sys.B)
     Tm = modal_basis(model, A, x)
     rate = None
