@@ -207,6 +207,19 @@ def test_infeasible_duration_names_the_shortest_plan_found():
     assert p.summary()["shortest_found_s"] == pytest.approx(p.shortest_found)
 
 
+def test_cli_failed_plan_reports_on_stderr_and_writes_nothing(tmp_path, capsys):
+    from flexarm_ocp.cli import main
+    model = fa.FlexibleArmModel("lab-rig", elements=2)
+    T_r = rigid_minimum_time(model, np.pi / 2)
+    out = tmp_path / "plan.csv"
+    out.write_text("keep")
+    code = main(["plan", "lab-rig", "--elements", "2", "--intervals", "50", "--goal", "90deg",
+                 "--duration", f"{1.05 * T_r:.6f}", "--no-verify", "--quiet", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert code == 1 and cap.out == "" and out.read_text() == "keep"
+    assert "flexarm plan: " in cap.err and "Infeasible" in cap.err
+
+
 def test_plan_npz_and_csv_round_trip(tmp_path):
     import json
     p = plan(_paper(1), goal=np.pi / 2, duration=1.0, intervals=30, verify=False)

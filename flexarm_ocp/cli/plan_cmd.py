@@ -86,6 +86,8 @@ def run(args) -> int:
     report = p.summary()
     if args.json:
         print_json(report)
+    elif not p.success:   # a failed computation: its message goes to stderr
+        print(f"flexarm plan: {p.message}", file=sys.stderr)
     else:
         print(p.message)
         if p.residual_vibration is not None:
