@@ -239,3 +239,14 @@ def test_equations_are_lagranges_equations_of_the_energies(arm, modes, stiffenin
         (Ma, fa_), (Mb, fb) = ([np.array(v) for v in F(x)] for F in (ad, built))
         assert np.max(np.abs(Ma - Mb)) <= 1e-12 * np.max(np.abs(Ma))
         assert np.max(np.abs(fa_ - fb)) <= 1e-12 * max(1.0, np.max(np.abs(fa_)))
+
+
+def test_fast_calls_refuse_wrong_sizes_with_one_line():
+    from flexarm_ocp.core.errors import ModelInputError
+    m = FlexibleArmModel(seed_arm(2), geometric_stiffening=False)
+    with pytest.raises(ModelInputError, match=r"^forward_dynamics: x has 3 values; needs 10$"):
+        m.xdot(np.zeros(3), [0.0])
+    with pytest.raises(ModelInputError, match="tau = 'a' is not allowed: must be 1 numbers"):
+        m.xdot(np.zeros(m.nx), "a")
+    with pytest.raises(ModelInputError, match="takes 2 arguments, got 1"):
+        m.xdot(np.zeros(m.nx))

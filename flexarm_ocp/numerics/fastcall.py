@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.errors import ModelInputError
+from ..core.validation import not_allowed
+
 
 class FastFunction:
     """Numeric wrapper of a ``casadi.Function`` with dense inputs.
@@ -55,9 +58,35 @@ class FastFunction:
         return out[:, 0] if n2 == 1 else out
 
     def __call__(self, *args):
-        """Evaluate; returns one array, or a tuple when the function has several outputs."""
-        for a, v in zip(self._inputs, args):
-            a[:] = np.ravel(v, order="F")  # column-major, as CasADi
+        """Evaluate; returns one array, or a tuple when the function has several outputs.
+
+        Parameters
+        ----------
+        *args : array_like
+            One value per input of the function, each with that input's number of nonzeros.
+
+        Returns
+        -------
+        ndarray or tuple of ndarray
+
+        Raises
+        ------
+        ModelInputError
+            If an argument is missing, not numeric or of the wrong size.
+        """
+        if len(args) != len(self._inputs):
+            raise ModelInputError(f"{self.function.name()} takes {len(self._inputs)} "
+                                  f"arguments, got {len(args)}")
+        for i, (a, v) in enumerate(zip(self._inputs, args)):
+            try:
+                a[:] = np.ravel(v, order="F")  # column-major, as CasADi
+            except (TypeError, ValueError):
+                name = f"{self.function.name()}: {self.function.name_in(i)}"
+                try:
+                    count = np.asarray(v, dtype=float).size
+                except (TypeError, ValueError):
+                    raise not_allowed(name, v, f"must be {a.size} numbers") from None
+                raise ModelInputError(f"{name} has {count} values; needs {a.size}") from None
         self._eval()
         if len(self._outputs) == 1:
             return self._output(0)
