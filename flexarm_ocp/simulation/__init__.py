@@ -2,7 +2,8 @@
 
 :mod:`.driver` checks the request and dispatches it by input mode; :mod:`.inputs` parses the
 inputs (initial state, torque samples, joint motion, callables); the integrators
-(:mod:`.integrators`, :mod:`.radau`) march the equations chunk by chunk (:mod:`.marching`);
+(:mod:`.integrators`, :mod:`.radau`, :mod:`.radau5` with :mod:`.adaptive_radau`) march the
+equations chunk by chunk (:mod:`.marching`);
 :mod:`.results` holds :class:`SimulationResult`; :mod:`.plots` draws it; :mod:`.profiles` has
 ready-made joint motions.
 """

@@ -315,10 +315,18 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         Output spacing (s), default ``max(1e-3, t_final/2000)``.  The grid has
         N = ceil(t_final/output_dt) equal intervals.  Torque sample times and control instants
         are integration breakpoints but are not reported.
-    method : {'cvodes', 'adams', 'idas', 'rosenbrock', 'rk4', 'radau'}, optional
+    method : {'cvodes', 'adams', 'idas', 'radau5', 'rosenbrock', 'rk4', 'radau'}, optional
         Adaptive: 'cvodes' (default; variable-order BDF, stiff, exact Jacobian), 'adams'
         (CVODES Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the
-        step) and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.  Fixed
+        step) and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.
+        'radau5' (:mod:`flexarm_ocp.simulation.radau5`: adaptive Radau IIA of order 5 in the
+        manner of RADAU5, numeric linear algebra, any number of coordinates, Python callables
+        called directly) weights velocity errors by the step, so its L-stable steps damp
+        element modes the positions do not see at ``rtol`` (docs/formulation.md §F9): two-link
+        arm under gravity, 8 elements per link, 1.5 s: 0.3–1.2 s at rtol 1e-4–1e-5 with the
+        tip within 1e-5 m, where cvodes takes 18–95 s.  Where the damped modes matter (the seed
+        arm released from its static equilibrium) it needs rtol ≤ 1e-6 and is no faster than
+        cvodes (benchmarks/bench_radau5.py).  Fixed
         step ``step_size``: 'rosenbrock' (linearly implicit, L-stable, order 5) damps modes
         with ω·step ≫ 1 numerically and may fail on violent transients; 'rk4' (explicit) is
         only for non-stiff models (ω_max·step < 2.8); 'radau'

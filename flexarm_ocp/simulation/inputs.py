@@ -388,6 +388,7 @@ class PyFunction(ca.Callback):
     def __init__(self, label, fn, n_x, n_out):
         ca.Callback.__init__(self)
         self._fn, self._nx, self._nout = fn, n_x, n_out
+        self.function = fn   # called directly by integrators that run in Python (radau5)
         self.label, self.error, self.bad_t = label, None, None
         self.construct("user_" + label.split("(")[0], {"enable_fd": True, "fd_method": "forward"})
 

@@ -14,7 +14,9 @@ s = 1..K then serves every chunk of K intervals of any lengths; (h, c) and the t
 on each interval (τ = τ0 + σ t), are its piecewise-constant input u.  On a uniform grid u does not
 change between outputs, so the integrator is not restarted there.
 
-Every integrator (:class:`CasadiMarch`, :class:`RadauMarch`) offers what
+Every integrator (:class:`CasadiMarch`, :class:`RadauMarch`,
+:class:`~flexarm_ocp.simulation.radau5.AdaptiveRadauMarch`) is a
+:class:`~flexarm_ocp.simulation.marching.March` and offers what
 :func:`~flexarm_ocp.simulation.marching.march_chunks` uses: ``build(kind, K, callback)``
 gives a function of (x0, U) over K output intervals, ``run``
 calls it and returns the states or a failure reason, and ``steps``, ``build_time`` and
@@ -24,8 +26,6 @@ calls it and returns the states or a failure reason, and ``steps``, ``build_time
 """
 from __future__ import annotations
 
-import time
-
 import casadi as ca
 import numpy as np
 
@@ -33,11 +33,13 @@ from ..core.validation import one_of
 from ..numerics.compiling import compile_function
 from . import radau
 from .inputs import PyFunction
+from .marching import March
+from .radau5 import AdaptiveRadauMarch
 
 #: method name -> (CasADi plugin, extra options)
 METHODS = {"cvodes": ("cvodes", {}), "adams": ("cvodes", {"linear_multistep_method": "adams"}),
            "idas": ("idas", {}), "rosenbrock": ("rosenbrock", {}),
-           "rk4": ("erk", {"method": "rk4"}), "radau": ("radau", {})}
+           "rk4": ("erk", {"method": "rk4"}), "radau": ("radau", {}), "radau5": ("radau5", {})}
 #: most steps of CVODES/IDAS in one output interval
 MAX_STEPS = 100000
 
@@ -147,46 +149,17 @@ def failure_reason(text):
 
 
 # --------------------------------------------------------------------- the integrators
-class March:
-    """What every integrator offers :func:`~flexarm_ocp.simulation.marching.march_chunks`;
-    subclasses build and call.
+class CasadiMarch(March):
+    """The CasADi integrators (``ca.integrator``): cvodes, adams, idas, rosenbrock and rk4.
 
-    Parameters
-    ----------
-    model : FlexibleArmModel
-        The model.
-    method : str
-        A key of :data:`METHODS`.
-    rtol, atol : float
-        Tolerances of the adaptive methods.
-    sub : int
-        Fixed steps per output interval (1 for the adaptive methods).
-    limits : ndarray, optional
-        Clip the torque to ±limits (None: unlimited).
-    compiled : bool, optional
-        Evaluate the equations as compiled C.
-
-    Attributes
-    ----------
-    steps : int
-        Integrator steps taken so far.
-    build_time : float
-        Seconds spent building integrators.
-    compiled_used : bool
-        Whether compiled code was built for this run.
+    Parameters are those of :class:`March`.
     """
 
-    #: march functions kept in the model's cache (None: no bound)
-    cache_bound = None
-
-    def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
-        self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
-        self.limits, self.compiled = limits, compiled
-        self.steps, self.build_time, self.compiled_used = 0, 0.0, False
+    cache_bound = 16
 
     @staticmethod
     def fixed_step(method):
-        """Whether ``method`` takes fixed steps (``step_size``).
+        """Whether ``method`` takes fixed steps (``step_size``): all but CVODES and IDAS.
 
         Parameters
         ----------
@@ -198,105 +171,6 @@ class March:
         bool
         """
         return METHODS[method][0] not in ("cvodes", "idas")
-
-    @staticmethod
-    def check_allowed(model, torque, controller, control_period, joint_motion):
-        """Refuse inputs this integrator cannot run (every input is allowed here).
-
-        Parameters
-        ----------
-        model : FlexibleArmModel
-            The model.
-        torque, controller, control_period, joint_motion : object
-            As given to :func:`~flexarm_ocp.simulation.driver.simulate`.
-
-        Raises
-        ------
-        ModelInputError
-            If the inputs cannot be run.
-        """
-
-    def build(self, kind, K, callback=None):
-        """The march function over K output intervals (cached per model for kind 'input').
-
-        Parameters
-        ----------
-        kind : {'input', 'callback', 'joint'}
-            What drives the arm.
-        K : int
-            Output intervals per call.
-        callback : object, optional
-            The in-graph torque (kind 'callback') or joint motion (kind 'joint').
-
-        Returns
-        -------
-        casadi.Function
-            (x0, u) -> xf in the chunk layout of :mod:`flexarm_ocp.simulation.marching`.
-        """
-        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None,
-               self.compiled)
-        cache = self.model.cache("simulation")
-        if kind == "input" and key in cache:
-            return cache[key]
-        t0 = time.perf_counter()
-        F = self._build(kind, K, callback)
-        if kind == "input":
-            if (self.cache_bound is not None and
-                    sum(isinstance(k, tuple) for k in cache) >= self.cache_bound):
-                del cache[next(k for k in cache if isinstance(k, tuple))]
-            cache[key] = F
-        self.build_time += time.perf_counter() - t0
-        return F
-
-    def run(self, F, x0, U, kind, callback=None):
-        """Call a march function from :meth:`build` on one chunk.
-
-        Parameters
-        ----------
-        F : casadi.Function
-            From :meth:`build` with the same ``kind`` and ``callback``.
-        x0 : ndarray
-            State at the chunk's start.
-        U : ndarray (2 + 2 n_joints, K)
-            Inputs of the chunk's intervals.
-        kind : {'input', 'callback', 'joint'}
-            As for :meth:`build`.
-        callback : object, optional
-            As for :meth:`build`.
-
-        Returns
-        -------
-        X : ndarray (K, n) or None
-            States at the intervals' ends; None on failure.
-        reason : str or None
-            Why it failed.
-
-        Raises
-        ------
-        Exception
-            What a Python callback raised.
-        """
-        if callback is not None:
-            callback.bad_t = None
-        # compiled code runs whenever it was asked for and no Python callable is inside (also
-        # when the compiled integrator comes from the model's cache, built by an earlier run)
-        self.compiled_used |= self.compiled and not isinstance(callback, PyFunction)
-        return self._run(F, x0, U, kind, callback)
-
-    def _build(self, kind, K, callback):
-        raise NotImplementedError
-
-    def _run(self, F, x0, U, kind, callback):
-        raise NotImplementedError
-
-
-class CasadiMarch(March):
-    """The CasADi integrators (``ca.integrator``): cvodes, adams, idas, rosenbrock and rk4.
-
-    Parameters are those of :class:`March`.
-    """
-
-    cache_bound = 16
 
     def _build(self, kind, K, callback):
         m, nu = self.model, self.model.n_joints
@@ -409,7 +283,8 @@ def integrator_class(method):
     Returns
     -------
     type
-        :class:`RadauMarch` for 'radau', :class:`CasadiMarch` for the others.
+        :class:`RadauMarch` for 'radau', :class:`~flexarm_ocp.simulation.radau5.AdaptiveRadauMarch`
+        for 'radau5', :class:`CasadiMarch` for the others.
 
     Raises
     ------
@@ -417,5 +292,5 @@ def integrator_class(method):
         For an unknown method.
     """
     one_of(method, "method", METHODS)
-    return RadauMarch if method == "radau" else CasadiMarch
+    return {"radau": RadauMarch, "radau5": AdaptiveRadauMarch}.get(method, CasadiMarch)
 

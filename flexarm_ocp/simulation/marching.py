@@ -1,6 +1,7 @@
 """The chunked march of :func:`~flexarm_ocp.simulation.driver.simulate`: a grid of output
 intervals marched K intervals per call of an integrator from
-:mod:`flexarm_ocp.simulation.integrators` (docs/formulation.md §F9).
+:mod:`flexarm_ocp.simulation.integrators` (docs/formulation.md §F9), and :class:`March`, the
+interface every integrator offers it.
 
 Column j of a chunk's input U is [h_j, c, τ0, σ]: interval j is [c + h_j j, c + h_j (j+1)] with
 the torque τ0 + σ t; h_j = 0 marks a padding interval, whose state is kept.
@@ -8,8 +9,11 @@ the torque τ0 + σ t; h_j = 0 marks a padding interval, whose state is kept.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
+
+from .inputs import PyFunction
 
 
 def chunk_length(n):
@@ -97,3 +101,146 @@ def _replay(integrator, kind, callback, U, t, x0):
                     f"integrator failed between t = {t[i]:.6g} s and t = {t[i + 1]:.6g} s: {why}")
         X.append(Xi[0])
     return np.array(X).reshape(-1, x0.size), None
+
+
+class March:
+    """What every integrator offers :func:`~flexarm_ocp.simulation.marching.march_chunks`;
+    subclasses build and call.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    method : str
+        A key of :data:`~flexarm_ocp.simulation.integrators.METHODS`.
+    rtol, atol : float
+        Tolerances of the adaptive methods.
+    sub : int
+        Fixed steps per output interval (1 for the adaptive methods).
+    limits : ndarray, optional
+        Clip the torque to ±limits (None: unlimited).
+    compiled : bool, optional
+        Evaluate the equations as compiled C.
+
+    Attributes
+    ----------
+    steps : int
+        Integrator steps taken so far.
+    build_time : float
+        Seconds spent building integrators.
+    compiled_used : bool
+        Whether compiled code was built for this run.
+    """
+
+    #: march functions kept in the model's cache (None: no bound)
+    cache_bound = None
+
+    def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
+        self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
+        self.limits, self.compiled = limits, compiled
+        self.steps, self.build_time, self.compiled_used = 0, 0.0, False
+
+    @staticmethod
+    def fixed_step(method):
+        """Whether ``method`` takes fixed steps (``step_size``); False here (adaptive).
+
+        Parameters
+        ----------
+        method : str
+            A method name of :data:`~flexarm_ocp.simulation.integrators.METHODS`.
+
+        Returns
+        -------
+        bool
+        """
+        return False
+
+    @staticmethod
+    def check_allowed(model, torque, controller, control_period, joint_motion):
+        """Refuse inputs this integrator cannot run (every input is allowed here).
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The model.
+        torque, controller, control_period, joint_motion : object
+            As given to :func:`~flexarm_ocp.simulation.driver.simulate`.
+
+        Raises
+        ------
+        ModelInputError
+            If the inputs cannot be run.
+        """
+
+    def build(self, kind, K, callback=None):
+        """The march function over K output intervals (cached per model for kind 'input').
+
+        Parameters
+        ----------
+        kind : {'input', 'callback', 'joint'}
+            What drives the arm.
+        K : int
+            Output intervals per call.
+        callback : object, optional
+            The in-graph torque (kind 'callback') or joint motion (kind 'joint').
+
+        Returns
+        -------
+        casadi.Function
+            (x0, u) -> xf in the chunk layout of :mod:`flexarm_ocp.simulation.marching`.
+        """
+        key = (kind, K, self.method, self.rtol, self.atol, self.sub, self.limits is None,
+               self.compiled)
+        cache = self.model.cache("simulation")
+        if kind == "input" and key in cache:
+            return cache[key]
+        t0 = time.perf_counter()
+        F = self._build(kind, K, callback)
+        if kind == "input":
+            if (self.cache_bound is not None and
+                    sum(isinstance(k, tuple) for k in cache) >= self.cache_bound):
+                del cache[next(k for k in cache if isinstance(k, tuple))]
+            cache[key] = F
+        self.build_time += time.perf_counter() - t0
+        return F
+
+    def run(self, F, x0, U, kind, callback=None):
+        """Call a march function from :meth:`build` on one chunk.
+
+        Parameters
+        ----------
+        F : casadi.Function
+            From :meth:`build` with the same ``kind`` and ``callback``.
+        x0 : ndarray
+            State at the chunk's start.
+        U : ndarray (2 + 2 n_joints, K)
+            Inputs of the chunk's intervals.
+        kind : {'input', 'callback', 'joint'}
+            As for :meth:`build`.
+        callback : object, optional
+            As for :meth:`build`.
+
+        Returns
+        -------
+        X : ndarray (K, n) or None
+            States at the intervals' ends; None on failure.
+        reason : str or None
+            Why it failed.
+
+        Raises
+        ------
+        Exception
+            What a Python callback raised.
+        """
+        if callback is not None:
+            callback.bad_t = None
+        # compiled code runs whenever it was asked for and no Python callable is inside (also
+        # when the compiled integrator comes from the model's cache, built by an earlier run)
+        self.compiled_used |= self.compiled and not isinstance(callback, PyFunction)
+        return self._run(F, x0, U, kind, callback)
+
+    def _build(self, kind, K, callback):
+        raise NotImplementedError
+
+    def _run(self, F, x0, U, kind, callback):
+        raise NotImplementedError
