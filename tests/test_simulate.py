@@ -341,3 +341,12 @@ def test_bad_inputs_raise_one_line_model_input_error(rig, kwargs):
 def test_bad_model_raises():
     with pytest.raises(ModelInputError):
         simulate("paper", 1.0)
+
+
+def test_tolerances_and_steps_that_would_be_ignored_or_meaningless_are_refused(rig):
+    with pytest.raises(ModelInputError, match=r"rtol = 1.0 is not allowed: must be at most 0.01"):
+        simulate(rig, 0.01, rtol=1.0)
+    with pytest.raises(ModelInputError, match="step_size = 0.0005 is not allowed: method "
+                                              "'cvodes' chooses its own steps"):
+        simulate(rig, 0.01, step_size=5e-4)
+    assert simulate(rig, 0.01, method="rk4", step_size=5e-4).success

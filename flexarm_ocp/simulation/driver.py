@@ -27,7 +27,10 @@ from .integrators import METHODS, March, driven_acceleration, integrator_class
 from .marching import chunk_length, march_chunks
 from .results import SimulationResult
 
-__all__ = ["simulate", "METHODS"]
+__all__ = ["simulate", "METHODS", "MAX_RTOL"]
+
+#: the largest relative tolerance of the adaptive methods
+MAX_RTOL = 1e-2
 
 
 # ------------------------------------------------------------------ checked arguments
@@ -69,6 +72,9 @@ control_period, hold, step_size, max_deflection
     dt = max(1e-3, T / 2000) if output_dt is None else positive(output_dt, "output_dt")
     integrator = integrator_class(method)
     rtol, atol = positive(rtol, "rtol"), positive(atol, "atol")
+    if rtol > MAX_RTOL:
+        raise not_allowed("rtol", rtol, f"must be at most {MAX_RTOL:g} (a larger relative "
+                          "tolerance leaves no correct digit)")
     given = [n for n, v in (("torque", torque), ("controller", controller),
                             ("joint_motion", joint_motion)) if v is not None]
     if len(given) > 1:
@@ -89,6 +95,10 @@ control_period, hold, step_size, max_deflection
     if integrator.fixed_step(method):
         step = min(1e-3, grid[1]) if step_size is None else positive(step_size, "step_size")
         sub = max(1, math.ceil(grid[1] / step - 1e-9))  # fixed steps per output interval
+    elif step_size is not None:
+        raise not_allowed("step_size", step_size, f"method {method!r} chooses its own steps "
+                          "(set rtol/atol); step_size applies to the fixed-step methods "
+                          "radau, rosenbrock and rk4")
     integrator.check_allowed(model, torque, controller, control_period, joint_motion)
     return _Request(grid, integrator, sub, rtol, atol, control_period, dmax)
 
@@ -339,14 +349,15 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         retries an interval whose Newton iteration does not converge with up to 64 times
         smaller steps; it cannot call Python (no ``torque(t, x)``, no continuous controller).
     rtol, atol : float, optional
-        Tolerances of the adaptive methods.
+        Tolerances of the adaptive methods (rtol at most :data:`MAX_RTOL` = 1e-2).
     control_period : float, optional
         Sampling period (s) of ``controller``.
     hold : {'zoh', 'linear'}, optional
         Hold of torque samples; before the first and after the last sample the end value is
         held.  With 'zoh' the torque reported at a sample time is the new value.
     step_size : float, optional
-        Step of the fixed-step methods (s); default ``min(1e-3, output spacing)``.
+        Step of the fixed-step methods (s); default ``min(1e-3, output spacing)``.  Refused
+        with an adaptive method, which chooses its own steps.
     saturate : bool, optional
         Clip applied torques to the links' ``torque_limit`` (default False: unlimited).
     max_deflection : float, optional
