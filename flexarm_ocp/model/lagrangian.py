@@ -294,7 +294,7 @@ class FlexibleArmModel(ModelQueries):
                 P[0] -= 0.5 * ca.dot(w, A0w)                    # −∫ρ s
                 D0, ddP0 = -A0w.T, -_quadratic(lm.A0, dw)
             if self.exact_foreshortening:
-                exact = _foreshortening_terms(lm, w, dw, dalpha)
+                exact = exact_terms(lm, w, dw, dalpha)   # §F4: ∫ρs², ∫ρṡ², ∫ρ(wṡ − sẇ)
                 rotary += exact.s2                              # +∫ρ s²
                 relative += exact.sd2                           # +∫ρ ṡ²
                 moment = moment + exact.h                       # +∫ρ (w ṡ − s ẇ)
@@ -481,13 +481,6 @@ class FlexibleArmModel(ModelQueries):
             extra += f", modes={self.modes}"
         return (f"FlexibleArmModel({self.arm.name!r}, links={self.n_joints}, "
                 f"elements={[lm.n_elements for lm in self.links]}, nq={self.nq}{extra})")
-
-
-def _foreshortening_terms(lm, w, dw, omega):
-    """Exact higher-order integrals of the inextensible link, ∫ρ s², ∫ρ ṡ², ∫ρ (w ṡ − s ẇ),
-    and what they add to M and f (docs/formulation.md §F4, §F5): an
-    :class:`~flexarm_ocp.model.foreshortening.ExactTerms`."""
-    return exact_terms(lm, w, dw, omega)
 
 
 #: models with at most this many coordinates solve M a = rhs symbolically (SX Cholesky)

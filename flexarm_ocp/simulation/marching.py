@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 
 import numpy as np
 
@@ -103,7 +104,7 @@ def _replay(integrator, kind, callback, U, t, x0):
     return np.array(X).reshape(-1, x0.size), None
 
 
-class March:
+class March(ABC):
     """What every integrator offers :func:`~flexarm_ocp.simulation.marching.march_chunks`;
     subclasses build and call.
 
@@ -239,8 +240,10 @@ class March:
         self.compiled_used |= self.compiled and not isinstance(callback, PyFunction)
         return self._run(F, x0, U, kind, callback)
 
+    @abstractmethod
     def _build(self, kind, K, callback):
-        raise NotImplementedError
+        """The integrator function of a kind over K output intervals (each subclass's own)."""
 
+    @abstractmethod
     def _run(self, F, x0, U, kind, callback):
-        raise NotImplementedError
+        """Call a built function on (x0, U): (states, None) or (None, why it failed)."""
