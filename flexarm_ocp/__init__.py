@@ -7,24 +7,43 @@ Data flows one way: arm description → model → (simulate | linearize | plan) 
 >>> arm = fa.load_arm("paper")                       # doctest: +SKIP
 >>> model = fa.FlexibleArmModel(arm)                 # doctest: +SKIP
 >>> model.natural_frequencies(clamped=True)          # doctest: +SKIP
+
+``import flexarm_ocp`` is cheap: each public name is imported from its module the first time
+it is used (PEP 562), so the ``flexarm`` command line starts without loading CasADi, SciPy,
+python-control or matplotlib.
 """
-from .model.arm import Arm, Link, Payload
-from .model.presets import load_arm
-from .core.errors import ArmConfigError, FlexarmError, ModelInputError
-from .model.lagrangian import FlexibleArmModel
-from .model.modes import Equilibrium, ModalResult, modal_analysis, static_equilibrium
-from .simulation import profiles
-from .model.presets import PRESET_DESCRIPTIONS, preset_names
-from .simulation.results import SimulationResult, read_trajectory_csv, write_trajectory_csv
-from .simulation.driver import METHODS, simulate
-from .control.linearization import OUTPUTS, equilibrium, linearize
-from .control.design import LQGResult, LQRResult, lqg, lqr, pd_controller
-from .control.controllers import (IncrementalFeedbackController, SampledLQGController,
-                          StateFeedbackController, step_metrics)
-from .planning import PlanInputError, PlanResult, plan, rigid_minimum_time
-from .control.tracking import PlanTracker, plan_tracker, state_map
+import importlib
+import importlib.util
 
 __version__ = "0.1.0"
+
+#: public name -> the module that defines it (relative to this package); ``profiles`` is a module
+_ORIGINS = {
+    "Arm": ".model.arm", "Link": ".model.arm", "Payload": ".model.arm",
+    "load_arm": ".model.presets", "preset_names": ".model.presets",
+    "PRESET_DESCRIPTIONS": ".model.presets",
+    "FlexibleArmModel": ".model.lagrangian",
+    "Equilibrium": ".model.modes", "ModalResult": ".model.modes",
+    "static_equilibrium": ".model.modes", "modal_analysis": ".model.modes",
+    "FlexarmError": ".core.errors", "ArmConfigError": ".core.errors",
+    "ModelInputError": ".core.errors",
+    "simulate": ".simulation.driver", "METHODS": ".simulation.driver",
+    "SimulationResult": ".simulation.results", "write_trajectory_csv": ".simulation.results",
+    "read_trajectory_csv": ".simulation.results",
+    "equilibrium": ".control.linearization", "linearize": ".control.linearization",
+    "OUTPUTS": ".control.linearization",
+    "lqr": ".control.design", "lqg": ".control.design", "pd_controller": ".control.design",
+    "LQRResult": ".control.design", "LQGResult": ".control.design",
+    "StateFeedbackController": ".control.controllers",
+    "IncrementalFeedbackController": ".control.controllers",
+    "SampledLQGController": ".control.controllers", "step_metrics": ".control.controllers",
+    "plan": ".planning", "PlanResult": ".planning", "PlanInputError": ".planning",
+    "rigid_minimum_time": ".planning",
+    "plan_tracker": ".control.tracking", "PlanTracker": ".control.tracking",
+    "state_map": ".control.tracking",
+    "profiles": ".simulation.profiles",
+    "shaper": ".shaping.shapers", "Shaper": ".shaping.shapers",
+}
 
 __all__ = [
     "Arm", "Link", "Payload", "load_arm", "preset_names", "PRESET_DESCRIPTIONS",
@@ -36,4 +55,42 @@ __all__ = [
     "SampledLQGController", "step_metrics",
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
     "plan_tracker", "PlanTracker", "state_map", "profiles",
+    "shaper", "Shaper",
 ]
+
+
+def __getattr__(name):
+    """Import a public name (or a layer folder, e.g. ``fa.planning``) on first use.
+
+    Parameters
+    ----------
+    name : str
+        Attribute asked for.
+
+    Returns
+    -------
+    object
+        The name's value, also stored in this module so the next access is direct.
+    """
+    if name in _ORIGINS:
+        origin = _ORIGINS[name]
+        if name == "profiles":
+            value = importlib.import_module(origin, __name__)
+        else:
+            value = getattr(importlib.import_module(origin, __name__), name)
+    elif not name.startswith("_") and importlib.util.find_spec(f"{__name__}.{name}"):
+        value = importlib.import_module(f".{name}", __name__)   # a layer: fa.planning.systems
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    """The module's names, including the public names not imported yet.
+
+    Returns
+    -------
+    list of str
+    """
+    return sorted(set(globals()) | set(__all__))

@@ -1,14 +1,24 @@
-"""Helpers shared by the ``flexarm`` subcommands: argument types, output, atomic files."""
+"""Helpers shared by the ``flexarm`` subcommands: argument types, output, atomic files.
+
+This module and the parser halves of the subcommands import nothing heavy (no CasADi, SciPy,
+python-control or matplotlib), so ``flexarm --help`` and argument errors answer at once; the
+library is imported when a command runs.
+"""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 
 from ..core.errors import FlexarmError
-from ..model import FlexibleArmModel, load_arm
+
+#: the integrator names of ``flexarm simulate --method``: the keys of
+#: :data:`flexarm_ocp.simulation.integrators.METHODS`, listed here so the parser does not import
+#: the simulation layer (a test keeps the two equal)
+METHOD_NAMES = ("adams", "cvodes", "idas", "radau", "radau5", "rk4", "rosenbrock")
 
 
 class UsageError(FlexarmError, argparse.ArgumentTypeError):
@@ -150,16 +160,59 @@ def positive_int(name: str):
     return convert
 
 
+#: the open :func:`collect_json` blocks (innermost last)
+_collecting: list = []
+
+
+@contextlib.contextmanager
+def collect_json():
+    """Keep the objects given to :func:`print_json` instead of printing them while the block runs.
+
+    :func:`flexarm_ocp.cli.main` runs every ``--json`` command this way and prints the report
+    itself when the command has finished, so stdout holds exactly one object whatever happens
+    (a failure adds ``status`` and ``message``; an interrupt or an error replaces it).
+
+    Yields
+    ------
+    list of dict
+        The objects kept, in order.
+    """
+    kept: list = []
+    _collecting.append(kept)
+    try:
+        yield kept
+    finally:
+        _collecting.remove(kept)
+
+
 def print_json(obj) -> None:
-    """Print one JSON object on stdout (and nothing else).
+    """Print one JSON object on stdout (and nothing else); inside :func:`collect_json`, keep it.
 
     Parameters
     ----------
     obj : dict
         JSON-serializable object without NaN or infinities.
     """
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
-    sys.stdout.write("\n")
+    json.dumps(obj, allow_nan=False)   # not serializable: fail here, in the command
+    if _collecting:
+        _collecting[-1].append(obj)
+    else:
+        write_json(obj)
+
+
+def write_json(obj, stream=None) -> None:
+    """Write one JSON object and a newline.
+
+    Parameters
+    ----------
+    obj : dict
+        JSON-serializable object without NaN or infinities.
+    stream : file, optional
+        Where to write; ``sys.stdout`` by default.
+    """
+    stream = sys.stdout if stream is None else stream
+    stream.write(json.dumps(obj, indent=2, allow_nan=False) + "\n")
+    stream.flush()
 
 
 #: what each kind of output file may be called (suffixes)
@@ -191,8 +244,27 @@ def check_output_path(path: str, what: str) -> None:
         raise UsageError(f"{what} {path!r}: folder {folder!r} does not exist")
     if os.path.isdir(path):
         raise UsageError(f"{what} {path!r} is a folder, not a file")
+    name = os.path.basename(path)
+    limit = _name_max(folder)
+    # the file is first written as ".NAME.XXXXXXXX.suffix" beside it (io/files.py atomic_path)
+    room = limit - (2 + 8 + len(os.fsencode(os.path.splitext(name)[1])))
+    size = len(os.fsencode(name))
+    if size > room:
+        shown = name if len(name) <= 40 else f"{name[:20]}…{name[-12:]}"
+        raise UsageError(f"{what} {shown!r} is not allowed: the file name has {size} bytes, at "
+                         f"most {room} are allowed (the file system's limit is {limit}, less "
+                         "room for the temporary file written first)")
     if not os.access(folder, os.W_OK):
         raise UsageError(f"{what} {path!r}: folder {folder!r} is not writable")
+
+
+def _name_max(folder):
+    """The longest file name (bytes) the file system of ``folder`` allows; 255 if unknown."""
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (AttributeError, ValueError, OSError):
+        limit = -1
+    return limit if limit and limit > 0 else 255
 
 
 def _stiffening(text):
@@ -237,6 +309,7 @@ def build_model(args):
     -------
     (Arm, FlexibleArmModel)
     """
+    from ..model import FlexibleArmModel, load_arm   # heavy (CasADi): imported when a command runs
     arm = load_arm(args.arm or "paper", elements=args.elements)
     stiffening = True if args.stiffening is None else args.stiffening
     return arm, FlexibleArmModel(arm, geometric_stiffening=stiffening, modes=args.modes)

@@ -2,13 +2,10 @@
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
-from ..control.design import (bryson_weights, default_tolerances, lqr, pd_controller,
-                              step_metrics)
-from ..control.linearization import equilibrium, pole_table
-from ..simulation.driver import simulate
 from .common import (UsageError, add_model_options, build_model, number_list, parse_angle,
                      parse_angles, positive_float, print_json)
 
@@ -76,6 +73,7 @@ def add_parser(sub, arm_argument):
 
 
 def _q_matrix(model, eq, args):
+    from ..control.design import bryson_weights, default_tolerances   # heavy: see run()
     d = default_tolerances(model, args.tip_tolerance)
     at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
     if args.angle_tolerance is not None and at <= 0:
@@ -108,6 +106,7 @@ def _settling(metrics):
 
 def _design_report(arm, model, eq, res, args):
     """The JSON report of a design: operating point, gains and closed-loop poles."""
+    from ..control.linearization import pole_table   # heavy: see run()
     poles = res.closed_loop_poles
     wn, zeta = pole_table(poles)
     return {"arm": arm.name, "elements": list(arm.n_elements), "modes": model.modes,
@@ -133,6 +132,9 @@ def _closed_loops(model, eq, res, args):
     report : dict
         The JSON fields of the comparison.
     """
+    from ..control.design import pd_controller, step_metrics   # heavy: see run()
+    from ..control.linearization import equilibrium   # heavy: see run()
+    from ..simulation.driver import simulate   # heavy: see run()
     x0 = equilibrium(model, eq.angles + args.offset).x
     pd = pd_controller(model, eq)
     runs = {}
@@ -158,6 +160,7 @@ def _closed_loops(model, eq, res, args):
 
 def _print_design(arm, model, eq, res, args):
     """The human-readable gain matrix and pole table."""
+    from ..control.linearization import pole_table   # heavy: see run()
     kind = ("continuous" if args.control_period is None
             else f"digital, T = {args.control_period:g} s")
     angles = ", ".join(f"{math.degrees(a):.4g}deg" for a in eq.angles)
@@ -192,7 +195,7 @@ def _print_closed_loops(runs, args):
           f"{args.simulate:g} s (settling: 2 % band on joint angles and tip position):")
     for key, label in (("lqr", "LQR"), ("pd", "PD (rigid-arm, continuous)")):
         m, s = runs[key]
-        status = "" if s.success else f"  [failed: {s.message}]"
+        status = "" if s.success else "  [failed]"   # the message goes to stderr
         print(f"  {label:<27} settling {_settling(m):>12}   peak tip deflection "
               f"{m['peak_tip_deflection_m'] * 1e3:9.4f} mm{status}")
 
@@ -210,6 +213,10 @@ def run(args) -> int:
     int
         Exit status: 0, or 1 when a closed-loop run failed.
     """
+    # heavy (python-control, SciPy, CasADi): imported when the command runs, so that the parser
+    # and 'flexarm --help' start without them
+    from ..control.design import lqr
+    from ..control.linearization import equilibrium   # heavy, as above
     arm, model = build_model(args)
     eq = equilibrium(model, args.at)
     Q, R = _q_matrix(model, eq, args)
@@ -226,4 +233,6 @@ def run(args) -> int:
         _print_design(arm, model, eq, res, args)
         if runs is not None:
             _print_closed_loops(runs, args)
+        if not ok:   # a failed computation: its message goes to stderr
+            print(f"flexarm lqr: {out['message']}", file=sys.stderr)
     return 0 if ok else 1

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import sys
 
-from ..planning import plan
 from .common import (add_model_options, build_model, check_output_path, number_list,
                      parse_angles, positive_float, positive_int, print_json)
 
@@ -65,6 +64,7 @@ def run(args) -> int:
     int
         Exit status.
     """
+    from ..planning import plan   # heavy: imported when the command runs
     for opt, path in (("--out", args.out), ("--plot", args.plot)):
         if path:
             check_output_path(path, opt)

@@ -1,5 +1,4 @@
 """``flexarm presets``: list the built-in arms."""
-from ..model.presets import PRESET_DESCRIPTIONS, get_preset, preset_names
 from .common import print_json
 
 
@@ -29,6 +28,8 @@ def run(args) -> int:
     int
         Exit status.
     """
+    # heavy (the model layer loads CasADi): imported when the command runs
+    from ..model.presets import PRESET_DESCRIPTIONS, get_preset, preset_names
     if args.json:
         print_json({name: {"description": PRESET_DESCRIPTIONS[name],
                            "arm": get_preset(name).to_dict()} for name in preset_names()})

@@ -3,10 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.figures import new_figure
 from ..io.files import atomic_path
-from ..simulation.driver import METHODS, simulate
-from ..simulation.plots import plot_result, plot_shapes
+from .common import METHOD_NAMES as METHODS   # --method choices without loading the simulation
 from .common import (UsageError, add_model_options, build_model, check_output_path,
                      number_list, parse_angles, positive_float, print_json)
 
@@ -108,6 +106,7 @@ def run(args) -> int:
     int
         Exit status.
     """
+    from ..simulation.driver import simulate   # heavy: imported when the command runs
     for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
         if path and path != "none":
             check_output_path(path, opt)
@@ -154,6 +153,8 @@ def run(args) -> int:
 
 def _figure(res, path):
     """History and deflected shapes side by side, like the paper's figures."""
+    from ..io.figures import new_figure   # heavy (matplotlib): imported when a figure is drawn
+    from ..simulation.plots import plot_result, plot_shapes   # heavy, as above
     fig_a = plot_result(res)
     fig_b = plot_shapes(res)
     fig = new_figure(figsize=(14, 6))

@@ -19,6 +19,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.errors import FlexarmWarning, ModelInputError
+from ..core.interrupt import interruptible
 from ..core.validation import callable_or_none, not_allowed, one_line, positive
 from ..model.validity import unstiffened_validity_messages
 from .inputs import (PyFunction, blowup_check, checked, initial_state, interval_torque,
@@ -392,14 +393,15 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
     march = req.integrator(model, method, req.rtol, req.atol, req.sub,
                            limits if saturate else None, bool(compiled))
     run = _Run(model, req.grid, march, blowup_check(model, req.max_deflection), clip)
-    if joint_motion is not None:
-        x, tau, failure = _joint_motion(run, x0, joint_motion)
-    elif controller is not None and req.control_period is not None:
-        x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
-    elif controller is not None or callable(torque):
-        x, tau, failure = _continuous_input(run, x0, torque, controller)
-    else:
-        x, tau, failure = _prescribed_torque(run, x0, torque, hold)
+    with interruptible():   # Ctrl-C stops the run even inside CasADi's integrators
+        if joint_motion is not None:
+            x, tau, failure = _joint_motion(run, x0, joint_motion)
+        elif controller is not None and req.control_period is not None:
+            x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
+        elif controller is not None or callable(torque):
+            x, tau, failure = _continuous_input(run, x0, torque, controller)
+        else:
+            x, tau, failure = _prescribed_torque(run, x0, torque, hold)
     fixed = req.integrator.fixed_step(method)
     stats = {"method": method, "rtol": req.rtol, "atol": req.atol,
              "build_time": march.build_time, "compiled": march.compiled_used,

@@ -14,6 +14,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from ..core.interrupt import check as check_interrupt
 from .inputs import PyFunction
 
 
@@ -78,6 +79,7 @@ def march_chunks(integrator, kind, K, t, x0, tau0, slope, check, callback=None, 
         U[1, :n] = t[k:k + n] - h[k:k + n] * np.arange(n)
         U[2:2 + nu, :n], U[2 + nu:, :n] = tau0[k:k + n].T, slope[k:k + n].T
         X, why = integrator.run(F, rows[-1], U, kind, callback)
+        check_interrupt()   # a Ctrl-C that CasADi turned into a failed call
         if X is None:
             X, failure = _replay(integrator, kind, callback, U[:, :n], t[k:k + n + 1], rows[-1])
         X = X[:n]
