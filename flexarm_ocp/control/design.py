@@ -12,18 +12,19 @@ modes make them too badly conditioned for the Schur solvers.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
 
-from ..core.errors import ModelInputError
+from ..core.errors import FlexarmWarning, ModelInputError
 from ..core.validation import vector
 from .controllers import (IncrementalFeedbackController, SampledLQGController,
                           StateFeedbackController, step_metrics)
 from .linearization import (DEFAULT_GAUGE_OFFSET, DEFAULT_NOISE, OUTPUTS, linearize,
                             modal_basis, operating_point, output_function, pole_table,
-                            rigid_joint_inertia, sorted_poles)
+                            rigid_joint_inertia, sampling_warning, sorted_poles)
 from .weights import (bryson_weights, default_tolerances, default_torque_rate_tolerance,
                       link_tip_rows)
 
@@ -191,7 +192,9 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     torque_scale : array_like, optional
         τ_max of R; default the torque limits.
     control_period : float, optional
-        Design a sampled (discrete-time) regulator for this period (s).
+        Design a sampled (discrete-time) regulator for this period (s).  A period longer than
+        1/5 of the period of the fastest vibration mode the regulator acts on warns
+        (:func:`~flexarm_ocp.control.linearization.sampling_warning`).
     torque_rate_tolerance : 'auto', float, array_like or None, optional
         Acceptable torque rate (N m/s) of a sampled design: 'auto' (default)
         :func:`default_torque_rate_tolerance`; None for no rate weight (plain state
@@ -213,6 +216,9 @@ def lqr(model, x_eq=None, Q=None, R=None, *, tau_eq=None, angle_tolerance=None,
     Q = Qb if Q is None else _weights(model.nx, Q, "Q", definite=False)
     R = Rb if R is None else _weights(model.n_joints, R, "R", definite=True)
     A, B = np.asarray(sys.A), np.asarray(sys.B)
+    slow = sampling_warning(model, A, x, T)   # too few samples per vibration period
+    if slow:
+        warnings.warn(f"{model.arm.name}: {slow}", FlexarmWarning, stacklevel=2)
     Tm = modal_basis(model, A, x)
     rate = None
     if T is not None and torque_rate_tolerance is not None:

@@ -344,3 +344,73 @@ def modal_basis(model, A, x):
     lam, phi = scipy.linalg.eigh(0.5 * (K + K.T), M)
     scale = np.maximum(np.sqrt(np.abs(lam)), 1.0)
     return scipy.linalg.block_diag(phi / scale, phi)
+
+
+#: a sampled design warns below this many samples per period of its fastest controlled mode
+SAMPLES_PER_PERIOD = 5
+
+
+def controlled_mode_frequency(model, A, x):
+    """The fastest vibration mode a regulator designed here is meant to act on (Hz).
+
+    The default weights (:func:`~flexarm_ocp.control.weights.bryson_weights`: joint angles,
+    tip deflection, vibration energy) act on the joint motion and on the first vibration mode
+    of each link, so this is the ``n_joints``-th lowest natural frequency of the linearization
+    at x, joint modes (the ``n_joints`` eigenvalues nearest zero) excluded.  The higher finite
+    element modes are not counted: the regulator barely moves them, and a fine mesh's highest
+    modes lie above any practical sampling rate.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    A : ndarray (nx, nx)
+        State matrix of the linearization.
+    x : ndarray (nx,)
+        Operating state.
+
+    Returns
+    -------
+    float
+        Frequency in Hz (0 if the model has no vibration mode).
+    """
+    nq = model.nq
+    M = _mass(model, np.asarray(x, dtype=float)[:nq])
+    K = -M @ A[nq:, :nq]
+    try:
+        lam = scipy.linalg.eigh(0.5 * (K + K.T), M, eigvals_only=True)
+    except (np.linalg.LinAlgError, ValueError):
+        return 0.0
+    w = np.sort(np.sqrt(np.abs(lam[np.argsort(np.abs(lam))[model.n_joints:]])))
+    return float(w[min(model.n_joints, w.size) - 1]) / (2 * np.pi) if w.size else 0.0
+
+
+def sampling_warning(model, A, x, period):
+    """One line when ``period`` gives fewer than :data:`SAMPLES_PER_PERIOD` samples per period
+    of :func:`controlled_mode_frequency` (else ``""``).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    A : ndarray (nx, nx)
+        State matrix of the linearization.
+    x : ndarray (nx,)
+        Operating state.
+    period : float or None
+        Sampling period (s); None (continuous) gives ``""``.
+
+    Returns
+    -------
+    str
+    """
+    if period is None:
+        return ""
+    f = controlled_mode_frequency(model, A, x)
+    if f <= 0 or period * f * SAMPLES_PER_PERIOD <= 1:
+        return ""
+    return (f"control_period = {period:g} s gives {1 / (period * f):.3g} samples per period "
+            f"of the fastest mode the regulator acts on ({f:.4g} Hz, the first vibration mode"
+            f"{' of each link' if model.n_joints > 1 else ''}): a sampled regulator needs at "
+            f"least {SAMPLES_PER_PERIOD} to act on it reliably (control_period <= "
+            f"{1 / (SAMPLES_PER_PERIOD * f):.3g} s)")

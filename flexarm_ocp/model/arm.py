@@ -19,6 +19,13 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from ..core.errors import ArmConfigError
+from .limits import MAX_ELEMENTS, MAX_LINKS
+
+#: Every numeric value of an arm and every quantity the model derives from a link — ρL, ρL³,
+#: ρl³, EI/l³, EI/l, EI/(ρL⁴), EI/(ρl⁴), gρL² and βEI/l³ (l = L/elements) — must lie within
+#: 10^±SCALE_DECADES in SI units (zero where a value may be zero), so that the model's
+#: floating-point arithmetic neither overflows nor underflows.
+SCALE_DECADES = 300
 
 # key -> (kind, unit); kinds: "pos" (> 0), "nonneg" (>= 0), "optpos" (None or > 0), "int" (>= 1)
 _LINK_SPEC = {
@@ -63,8 +70,12 @@ def _check(value, kind: str, unit: str, source: str, path: str, key: str):
     """Validate one value of the given kind; return it as ``int``/``float``/``None``."""
     is_int = isinstance(value, numbers.Integral) and not isinstance(value, bool)
     if kind == "int":
-        if is_int and value >= 1:
+        if is_int and 1 <= value <= MAX_ELEMENTS:
             return int(value)
+        if is_int and value > MAX_ELEMENTS:
+            raise _bad(source, path, key, value, f"must be an integer >= 1 and <= {MAX_ELEMENTS} "
+                       "(a link's matrices are dense and the model's build time grows like "
+                       "elements^2)")
         hint = "" if is_int else f", not a {type(value).__name__}"
         raise _bad(source, path, key, value, f"must be an integer >= 1{hint}")
     if kind == "optpos" and value is None:
@@ -75,10 +86,54 @@ def _check(value, kind: str, unit: str, source: str, path: str, key: str):
         allowed += " or omitted"
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise _bad(source, path, key, value, f"{allowed}, not a {type(value).__name__}")
-    number = float(value)
+    try:
+        number = float(value)
+    except OverflowError:   # an integer beyond the float range
+        number = math.inf
     if not math.isfinite(number) or (number <= 0 if positive else number < 0):
         raise _bad(source, path, key, value, allowed)
+    if number and abs(math.log10(number)) > SCALE_DECADES:
+        raise _bad(source, path, key, value, f"must be {'' if positive else '0 or '}a number "
+                   f"between 1e-{SCALE_DECADES} and 1e+{SCALE_DECADES}{f' ({unit})' if unit else ''}")
     return number
+
+
+#: the derived quantities of a link: name, unit, and exponents of (L, ρ, EI, elements, g, β)
+_DERIVED = (
+    ("mass ρL", "kg", (1, 1, 0, 0, 0, 0)),
+    ("rotary inertia ρL³/3", "kg m^2", (3, 1, 0, 0, 0, 0)),
+    ("element inertia ρl³", "kg m^2", (3, 1, 0, -3, 0, 0)),
+    ("element stiffness EI/l³", "N/m", (-3, 0, 1, 3, 0, 0)),
+    ("element rotary stiffness EI/l", "N m", (-1, 0, 1, 1, 0, 0)),
+    ("frequency scale EI/(ρL⁴)", "1/s^2", (-4, -1, 1, 0, 0, 0)),
+    ("element frequency scale EI/(ρl⁴)", "1/s^2", (-4, -1, 1, 4, 0, 0)),
+    ("gravity moment gρL²", "N m", (2, 1, 0, 0, 1, 0)),
+    ("damping βEI/l³", "N s/m", (-3, 0, 1, 3, 0, 1)),
+)
+_DERIVED_KEYS = ("length", "mass_per_length", "EI", "elements", "gravity", "damping")
+
+
+def _check_derived(values: Mapping, gravity, source: str, path: str) -> None:
+    """Refuse a link whose derived quantities (:data:`SCALE_DECADES`) leave the float range,
+    naming the parameter furthest from 1 among those the quantity depends on (``gravity``
+    None: the link alone, without its gravity load)."""
+    given = dict(values, gravity=gravity)
+    logs = {k: math.log10(given[k]) if given.get(k) else None for k in _DERIVED_KEYS}
+    for name, unit, powers in _DERIVED:
+        used = [k for k, p in zip(_DERIVED_KEYS, powers) if p]
+        if any(logs[k] is None for k in used):
+            continue   # a zero factor (no gravity, no damping): the quantity is not formed
+        exponent = sum(p * logs[k] for k, p in zip(_DERIVED_KEYS, powers) if p)
+        if abs(exponent) <= SCALE_DECADES:
+            continue
+        blame = max((k for k in used if k not in ("elements", "gravity")),
+                    key=lambda k: abs(logs[k]))
+        others = ", ".join(f"{k} = {_fmt(given[k])}" for k in used if k != blame)
+        raise _error(f"{_where(source, path, blame)} = {_fmt(given[blame])} is not allowed: "
+                     f"with {others} the link's "
+                     f"{name} would be about 1e{exponent:+.0f} {unit}; every quantity the model "
+                     f"derives (ρL, ρL³, EI/l³, EI/(ρl⁴), ..., l = L/elements) must lie between "
+                     f"1e-{SCALE_DECADES} and 1e+{SCALE_DECADES} in SI units")
 
 
 def _check_fields(values: Mapping, spec: Mapping, source: str, path: str) -> dict:
@@ -114,7 +169,9 @@ def _link_from_dict(item, source: str, path: str) -> "Link":
         values["EI"] = _check(e_mod * i_area, "pos", "N m^2", source, path, "E*I")
     elif "EI" not in values:
         raise _error(f"{_prefix(source, path)} missing key 'EI' ({_EI_RULE})")
-    return Link(**_check_fields(values, _LINK_SPEC, source, path))
+    values = _check_fields(values, _LINK_SPEC, source, path)
+    _check_derived({"elements": 4, **values}, None, source, path)
+    return Link(**values)
 
 
 @dataclass(frozen=True)
@@ -157,6 +214,7 @@ class Link:
     def __post_init__(self):
         for key, value in _check_fields(vars(self), _LINK_SPEC, "Link", "").items():
             object.__setattr__(self, key, value)
+        _check_derived(vars(self), None, "Link", "")
 
 
 @dataclass(frozen=True)
@@ -219,6 +277,11 @@ class Arm:
         if not isinstance(self.payload, Payload):
             raise _bad("arm", "", "payload", self.payload, "must be a Payload")
         object.__setattr__(self, "gravity", _check(self.gravity, "nonneg", "m/s^2", "arm", "", "gravity"))
+        if len(links) > MAX_LINKS:
+            raise _error(f"arm: {len(links)} links are not allowed: at most {MAX_LINKS} (the "
+                         "model's build time grows like links^3)")
+        for i, link in enumerate(self.links):
+            _check_derived(vars(link), self.gravity, "arm", f"links[{i}]")
         if not isinstance(self.name, str):
             raise _bad("arm", "", "name", self.name, "must be a string")
 
@@ -278,7 +341,9 @@ class Arm:
         path = f"links[{index % n}]"
         _check_keys(changes, [f.name for f in fields(Link)], "arm", path)
         links = list(self.links)
-        links[index] = Link(**_check_fields({**vars(links[index]), **changes}, _LINK_SPEC, "arm", path))
+        values = _check_fields({**vars(links[index]), **changes}, _LINK_SPEC, "arm", path)
+        _check_derived(values, None, "arm", path)
+        links[index] = Link(**values)
         return dataclasses.replace(self, links=tuple(links))
 
     @classmethod
@@ -319,6 +384,11 @@ class Arm:
         _check_keys(payload, _PAYLOAD_SPEC, source, "payload")
         payload = Payload(**_check_fields(payload, _PAYLOAD_SPEC, source, "payload"))
         gravity = _check(d.get("gravity", 9.81), "nonneg", "m/s^2", source, "", "gravity")
+        if len(links) > MAX_LINKS:
+            raise _error(f"{source}: {len(links)} links are not allowed: at most {MAX_LINKS} "
+                         "(the model's build time grows like links^3)")
+        for i, link in enumerate(links):
+            _check_derived(vars(link), gravity, source, f"links[{i}]")
         name = d.get("name", "custom")
         if not isinstance(name, str):
             raise _bad(source, "", "name", name, "must be a string")

@@ -273,15 +273,61 @@ class LinkMatrices:
         l = self.length / self.n_elements
         j = np.minimum((X / l).astype(int), self.n_elements - 1)
         phi, dphi, _ = shape_functions(X - j * l, l)
-        nd = 2 * self.n_elements
-        N = np.zeros((X.size, nd))
-        dN = np.zeros((X.size, nd))
-        for p in range(X.size):
-            dofs = np.arange(2 * j[p] - 2, 2 * j[p] + 2)
-            keep = dofs >= 0
-            N[p, dofs[keep]] = phi[p, keep]
-            dN[p, dofs[keep]] = dphi[p, keep]
-        return N @ self.basis, dN @ self.basis
+        rows = 2 * j[:, None] + np.arange(4)              # local nodal values, base node first
+        if self.reduced:
+            B = self.element_nodal(j)                     # (len(X), 4, k)
+            return np.einsum("pa,pak->pk", phi, B), np.einsum("pa,pak->pk", dphi, B)
+        N, dN = (np.zeros((X.size, 2 * self.n_elements + 2)) for _ in range(2))
+        N[np.arange(X.size)[:, None], rows] = phi
+        dN[np.arange(X.size)[:, None], rows] = dphi
+        return N[:, 2:], dN[:, 2:]
+
+    def element_nodal(self, e):
+        """The local nodal values (w, w' at both ends) of element e in the coordinates.
+
+        Parameters
+        ----------
+        e : int or array_like of int
+            Element index (0 at the base), or several.
+
+        Returns
+        -------
+        ndarray, shape (4, k), or (len(e), 4, k)
+            w_e = element_nodal(e) @ w (the clamped base node's values are zero).
+        """
+        nodal = np.vstack([np.zeros((2, self.n_dof)), self.basis])
+        return nodal[2 * np.asarray(e)[..., None] + np.arange(4)]
+
+    def foreshortening_parts(self, X):
+        """How G(X) is made of element matrices: G(X) = Σ_{j<full} G_j + partial, G_j the
+        element matrix ∫ φ'φ'ᵀ (``element_geometric``) of element j and ``partial`` the same
+        integral over the part of element e before X (local nodal values).
+
+        Parameters
+        ----------
+        X : array_like
+            Abscissae along the undeformed link, in [0, L].
+
+        Returns
+        -------
+        full : ndarray of int (len(X),)
+            Elements wholly before X.
+        e : ndarray of int (len(X),)
+            The element X lies in (the last one at the tip).
+        partial : ndarray (len(X), 4, 4)
+            Zero where X is at an element's end.
+        """
+        X = np.clip(np.atleast_1d(np.asarray(X, dtype=float)), 0.0, self.length)
+        n = self.n_elements
+        l = self.length / n
+        full = np.minimum((X / l).astype(int), n)
+        rest = X - full * l
+        partial = np.zeros((X.size, 4, 4))
+        for p in np.flatnonzero((rest > 0) & (full < n)):
+            xg, wg = _gauss(rest[p])
+            _, d, _ = shape_functions(xg, l)
+            partial[p] = (d * wg[:, None]).T @ d
+        return full, np.minimum(full, n - 1), partial
 
     def foreshortening(self, X):
         """Matrices G(X) = ∫₀ˣ N'ᵀ N' dξ, so that s(X) = ½ wᵀ G(X) w.
@@ -294,23 +340,29 @@ class LinkMatrices:
         Returns
         -------
         ndarray, shape (len(X), k, k)
+            Dense: for the full nodal coordinates of a fine mesh at many X, prefer
+            :meth:`foreshortening_parts`.
         """
-        X = np.clip(np.atleast_1d(np.asarray(X, dtype=float)), 0.0, self.length)
-        nd = 2 * self.n_elements
-        l = self.length / self.n_elements
-        out = np.zeros((X.size, nd, nd))
-        for p, Xp in enumerate(X):
-            full = min(int(Xp / l), self.n_elements)
-            G = np.zeros((nd + 2, nd + 2))
-            for j in range(full):
-                G[2 * j:2 * j + 4, 2 * j:2 * j + 4] += element_geometric(l)
-            rest = Xp - full * l
-            if rest > 0 and full < self.n_elements:
-                xg, wg = _gauss(rest)
-                _, d, _ = shape_functions(xg, l)
-                G[2 * full:2 * full + 4, 2 * full:2 * full + 4] += (d * wg[:, None]).T @ d
-            out[p] = G[2:, 2:]
-        return np.einsum("ik,pij,jl->pkl", self.basis, out, self.basis)
+        full, e, partial = self.foreshortening_parts(X)
+        n, k = self.n_elements, self.n_dof
+        Ge = element_geometric(self.length / n)
+        if self.reduced:   # prefix sums of the element terms in the (few) coordinates
+            B = self.element_nodal(np.arange(n))                          # (n, 4, k)
+            prefix = np.zeros((n + 1, k, k))
+            np.cumsum(np.einsum("eak,ab,ebl->ekl", B, Ge, B), axis=0, out=prefix[1:])
+            return prefix[full] + np.einsum("pak,pab,pbl->pkl", B[e], partial, B[e])
+        # nodal coordinates: the assembled G of the elements before X, then the partial one
+        out = np.zeros((full.size, 2 * n + 2, 2 * n + 2))
+        total = np.zeros((2 * n + 2, 2 * n + 2))
+        for j in range(n):
+            total[2 * j:2 * j + 4, 2 * j:2 * j + 4] += Ge
+        for p in range(full.size):
+            m = 2 * full[p]
+            out[p, :m + 2, :m + 2] = total[:m + 2, :m + 2]
+            if full[p] < n:   # node full[p]'s block without the element after it
+                out[p, m:m + 2, m:m + 2] -= Ge[:2, :2]
+                out[p, m:m + 4, m:m + 4] += partial[p]
+        return out[:, 2:, 2:]
 
 
 def link_matrices(length, rho, EI, n_elements):

@@ -48,13 +48,13 @@ import numpy as np
 from .arm import Arm
 from .presets import load_arm
 from ..core.errors import ModelInputError, StiffeningNote
-from ..core.validation import vector
 from ..numerics.factorization import cholesky_solve
 from ..numerics.fastcall import FastFunction
 from .fem import link_matrices
 from .foreshortening import _block, _columns, _quadratic, _rows, exact_terms
 from .reduction import parse_modes, reduce_links
 from .validity import mass_matrix_positive_under_sag
+from .limits import check_model_size
 from .queries import ModelQueries
 
 _S = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -99,6 +99,12 @@ class FlexibleArmModel(ModelQueries):
         (see :mod:`flexarm_ocp.model.reduction`); one count for all links or one per link.
     elements : int or sequence of int, optional
         Override the number of elements of every link (or of each link).
+
+    Raises
+    ------
+    ModelInputError
+        If the model would exceed the size limits of :mod:`flexarm_ocp.model.limits`
+        (checked before the symbolic equations are built).
 
     Attributes
     ----------
@@ -158,11 +164,13 @@ class FlexibleArmModel(ModelQueries):
         self.modes = parse_modes(modes, len(full), [lm.n_dof for lm in full])
         self.links = full if self.modes is None else reduce_links(arm, full, self.modes)
         self._layout()
+        check_model_size(self.nq, geometric_stiffening == "exact", arm.name)  # limits.py
         self._build(geometric_stiffening == "exact", bool(geometric_stiffening))
         self.stiffening_note = ""
         auto = isinstance(geometric_stiffening, (bool, np.bool_)) and bool(geometric_stiffening)
         if auto and not mass_matrix_positive_under_sag(self):
             # the second-order foreshortening is not well posed here (docs/formulation.md §F4)
+            check_model_size(self.nq, True, arm.name, switched=True)
             self._build(True, True)
             self.stiffening_note = (
                 "the second-order stiffened model has an indefinite mass matrix under this "
@@ -426,50 +434,6 @@ class FlexibleArmModel(ModelQueries):
         self.potential_gradient = ca.Function(
             "potential_gradient", [self.q],
             [ca.gradient(self.gravity_energy + self.elastic_energy, self.q)])
-
-    # ------------------------------------------------------------ deflected shape
-    def deflected_shape(self, x, points=21):
-        """World-frame points along every link's deformed centre line.
-
-        Parameters
-        ----------
-        x : array_like, shape (nx,) or (nq,)
-            State (or coordinates).
-        points : int, optional
-            Points per link, including both ends.
-
-        Returns
-        -------
-        list of ndarray, each (points, 2)
-            One array of (x, y) positions per link, base to tip.
-        """
-        x = np.asarray(x, dtype=float).ravel()
-        qv = x[:self.nq] if x.size in (self.nq, self.nx) else vector(x, self.nq, "x", broadcast=False)
-        points = int(points)
-        if points < 2:
-            raise ModelInputError(f"points = {points}: must be an integer >= 2")
-        shapes = self.cache("deflected_shape")
-        fn = shapes.get(points)
-        if fn is None:
-            outs = []
-            for i, lm in enumerate(self.links):
-                X = np.linspace(0.0, lm.length, points)
-                N, _ = lm.interpolation(X)
-                wi = self.q[self.elastic_slices[i]]
-                w = ca.mtimes(ca.DM(N), wi)
-                along = ca.DM(X)
-                if self.geometric_stiffening:
-                    Gs = lm.foreshortening(X)
-                    along = along - 0.5 * ca.vertcat(*[ca.bilin(Gp, wi, wi) for Gp in Gs])
-                R = _rot(self._angles[i])
-                pts = ca.repmat(self._bases[i].T, points, 1) + ca.mtimes(
-                    ca.horzcat(along, w), R.T)
-                outs.append(pts)
-            fn = ca.Function("deflected_shape", [self.q], outs)
-            shapes[points] = fn
-        res = fn(qv)
-        res = res if isinstance(res, (list, tuple)) else [res]
-        return [np.array(r) for r in res]
 
     def __repr__(self):
         extra = ""

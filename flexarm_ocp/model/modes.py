@@ -9,14 +9,15 @@ natural frequencies solve the symmetric-definite generalized eigenproblem K φ =
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from ..core.errors import FlexarmError, ModelInputError
-from ..core.validation import vector
+from ..core.errors import FlexarmError, FlexarmWarning, ModelInputError
+from ..core.validation import not_allowed, vector
 
 
 @dataclass(frozen=True)
@@ -69,29 +70,105 @@ class ModalResult:
         """Natural frequencies in Hz."""
         return self.frequencies / (2 * np.pi)
 
+    @property
+    def unstable(self):
+        """int: How many listed modes are unstable (negative frequencies: the effective
+        stiffness K_eff has that many negative eigenvalues in the listed directions)."""
+        return int(np.count_nonzero(self.frequencies < 0))
 
-def _equilibrium_solver(model):
+    @property
+    def note(self):
+        """str: One line explaining the negative frequencies ("" when there are none)."""
+        n = self.unstable
+        if not n:
+            return ""
+        f = float(-self.frequencies_hz[0])
+        return (f"configuration unstable: the effective stiffness K_eff = ∂²V/∂q² has {n} "
+                f"negative eigenvalue{'s' * (n != 1)} ({n} negative frequenc"
+                f"{'ies' if n != 1 else 'y'}); a negative frequency -f is no vibration but an "
+                f"exponential divergence at rate 2πf (the fastest: -{f:.4g} Hz, e-folding time "
+                f"{1 / (2 * np.pi * f):.3g} s)")
+
+
+#: Newton's method for the static equilibrium: the most iterations per gravity load, the
+#: backward error at which it stops, and the largest it accepts (when round-off stalls it)
+NEWTON_ITERATIONS = 40
+NEWTON_TOLERANCE = 1e-14
+NEWTON_ACCEPT = 1e-9
+
+
+def _balance(model):
+    """(z, θ, λ) -> (r, H, r_g): the elastic rows r = ∂(V_e + λV_g)/∂w of the potential's
+    gradient at q = [θ, z], their Jacobian H and the gravity part r_g = λ ∂V_g/∂w (built once)."""
     cache = model.cache("model")
-    solver = cache.get("equilibrium_rootfinder")
-    if solver is None:
-        elastic = model.elastic_indices
-        z = ca.SX.sym("z", elastic.size)
-        th = ca.SX.sym("theta", model.n_joints)
-        q = model.compose(th, z)
-        grad = model.potential_gradient(q)
-        G = ca.Function("elastic_balance", [z, th], [grad[elastic]])
-        solver = ca.rootfinder("static_equilibrium", "newton", G,
-                               {"abstol": 1e-12, "max_iter": 50, "error_on_fail": False})
-        cache["equilibrium_rootfinder"] = (solver, elastic)
-        return solver, elastic
-    return solver
+    if "elastic_balance" not in cache:
+        e = model.elastic_indices
+        z, th, lam = ca.SX.sym("z", e.size), ca.SX.sym("theta", model.n_joints), ca.SX.sym("lam")
+        energies = ca.Function("V", [model.q], [model.gravity_energy, model.elastic_energy])
+        Vg, Ve = energies(model.compose(th, z))
+        rg = lam * ca.gradient(Vg, z)
+        r = ca.gradient(Ve, z) + rg
+        cache["elastic_balance"] = ca.Function("elastic_balance", [z, th, lam],
+                                               [r, ca.jacobian(r, z), rg])
+    return cache["elastic_balance"]
+
+
+def _newton(balance, z, angles, load, floor):
+    """Newton's method on r(z) = 0 with symmetric diagonal scaling (the rows of a fine mesh's
+    stiffness differ by (elements/L)² between deflections and slopes, and its condition number
+    grows like elements⁴) and a backtracking line search on the scaled residual.
+
+    Converged when the componentwise backward error ω = max_i |r_i| / (|H||z| + |r_g| + f₀)_i,
+    the residual relative to the forces it balances (f₀ = ``floor``, a small force of the arm,
+    keeps it meaningful where they vanish, e.g. a link pointing straight up), reaches
+    :data:`NEWTON_TOLERANCE` or stops decreasing below :data:`NEWTON_ACCEPT` (round-off).
+    Returns (z, ω, Newton steps, ok)."""
+    def evaluate(z):
+        r, H, rg = (np.array(v) for v in balance(z, angles, load))
+        r, rg = r.ravel(), rg.ravel()
+        scale = np.abs(H) @ np.abs(z) + np.abs(rg) + floor
+        with np.errstate(divide="ignore", invalid="ignore"):
+            omega = float(np.max(np.where(r == 0, 0.0, np.abs(r) / scale), initial=0.0))
+        return r, H, omega if np.isfinite(omega) else np.inf
+
+    r, H, omega = evaluate(z)
+    best = (omega, z)
+    stalled = steps = 0
+    while steps < NEWTON_ITERATIONS:
+        if omega <= NEWTON_TOLERANCE or stalled >= 3 or not np.isfinite(omega):
+            break
+        steps += 1
+        d = np.abs(np.diag(H))
+        d = 1.0 / np.sqrt(np.where(d > 0, d, 1.0))
+        try:
+            step = d * scipy.linalg.solve(d[:, None] * H * d[None, :], -d * r,
+                                          check_finite=True)
+        except (np.linalg.LinAlgError, ValueError):
+            break
+        merit = np.linalg.norm(d * r)
+        t = 1.0
+        while True:   # backtrack until the scaled residual decreases
+            z_new = z + t * step
+            r_new, H_new, omega_new = evaluate(z_new)
+            if np.linalg.norm(d * r_new) < merit or t < 1 / 64:
+                break
+            t /= 2
+        z, r, H, omega = z_new, r_new, H_new, omega_new
+        stalled = stalled + 1 if omega > 0.5 * best[0] else 0
+        if omega < best[0]:
+            best = (omega, z)
+    omega, z = best
+    return z, omega, steps, omega <= NEWTON_ACCEPT
 
 
 def static_equilibrium(model, angles=None):
     """Static equilibrium at given joint angles under gravity.
 
-    Solves ∂V/∂w = 0 for the elastic coordinates w with the joint angles held (a CasADi Newton
-    rootfinder with the exact Jacobian), then reads the holding torques τ = ∂V/∂θ.
+    Solves ∂V/∂w = 0 for the elastic coordinates w with the joint angles held, by Newton's
+    method with the exact Hessian from the undeformed links (its first step is the linear
+    static solution K⁻¹f), scaled and damped (:func:`_newton`); where that fails, by
+    continuation in the gravity load (fractions of g, each solution the next start).  Then it
+    reads the holding torques τ = ∂V/∂θ.
 
     Parameters
     ----------
@@ -103,18 +180,41 @@ def static_equilibrium(model, angles=None):
     Returns
     -------
     Equilibrium
+
+    Raises
+    ------
+    FlexarmError
+        If Newton's method does not converge even with continuation, with its residual.
     """
     angles = np.zeros(model.n_joints) if angles is None else vector(
         angles, model.n_joints, "angles", broadcast=False)
-    solver, elastic = _equilibrium_solver(model)
-    z = np.array(solver(np.zeros(elastic.size), angles)).ravel()
+    balance = _balance(model)
+    arm = model.arm
+    weight = arm.gravity * (sum(k.mass_per_length * k.length + k.hub_mass for k in arm.links)
+                            + arm.payload.mass)
+    floor = 1e-3 * weight + 1e-300   # a thousandth of the arm's weight (N, or N m)
+    start = np.zeros(model.elastic_indices.size)
+    z, omega, its, ok = _newton(balance, start, angles, 1.0, floor)
+    done, step, total = 0.0, 0.5, its
+    while not ok and step >= 1 / 64:   # continuation in the gravity load
+        load = min(1.0, done + step)
+        z_try, omega, its, ok_try = _newton(balance, start, angles, load, floor)
+        total += its
+        if ok_try:
+            done, start, step = load, z_try, min(2 * step, 1.0 - load) or step
+            z, ok = z_try, load == 1.0
+        else:
+            step /= 2
+    if not ok:
+        raise FlexarmError(
+            f"no static equilibrium found at angles {angles.tolist()} rad: Newton's method did "
+            f"not converge in {total} iterations (elastic force residual {omega:.2g} relative "
+            f"to the forces it balances; with continuation in gravity it carried "
+            f"{100 * done:.0f} % of the load): the links may sag or buckle too far at these "
+            "angles")
     q = model.angles_to_q(angles)
-    q[elastic] = z
+    q[model.elastic_indices] = z
     grad = np.array(model.potential_gradient(q)).ravel()
-    scale = max(1.0, float(np.max(np.abs(grad[model.joint_indices]))))
-    if not np.all(np.isfinite(z)) or np.max(np.abs(grad[elastic]), initial=0.0) > 1e-8 * scale:
-        raise FlexarmError(f"no static equilibrium found at angles {angles.tolist()} rad: "
-                           "the elastic links cannot carry the gravity load there")
     x = np.concatenate([q, np.zeros(model.nq)])
     return Equilibrium(angles=angles, q=q, x=x, tau=grad[model.joint_indices].copy())
 
@@ -140,7 +240,10 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
     Returns
     -------
     ModalResult
+        Its :attr:`~ModalResult.note` explains negative frequencies; they also raise a
+        :class:`~flexarm_ocp.core.errors.FlexarmWarning` with that line.
     """
+    clamped, gravity = _flag(clamped, "clamped"), _flag(gravity, "gravity")
     if gravity and model.arm.gravity > 0:
         q = static_equilibrium(model, angles).q
         use_gravity = True
@@ -166,7 +269,19 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
     shapes[idx, :] = vec  # eigh returns M-orthonormal vectors
     freqs = np.sign(lam) * np.sqrt(np.abs(lam))
     order = np.argsort(freqs)
-    return ModalResult(frequencies=freqs[order], shapes=shapes[:, order], q=q, clamped=clamped)
+    res = ModalResult(frequencies=freqs[order], shapes=shapes[:, order], q=q, clamped=clamped)
+    if res.unstable:
+        angles = np.round(q[model.joint_indices], 6).tolist()
+        warnings.warn(f"{model.arm.name} at angles {angles} rad: {res.note}", FlexarmWarning,
+                      stacklevel=3)
+    return res
+
+
+def _flag(value, what):
+    """A yes/no argument: a bool (or numpy bool), else one clear error."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise not_allowed(what, value, "must be True or False")
+    return bool(value)
 
 
 def spinning_frequencies(model, rate, angles=None):
@@ -198,8 +313,7 @@ def spinning_frequencies(model, rate, angles=None):
     if model.arm.gravity != 0:
         raise FlexarmError("spinning_frequencies needs an arm without gravity "
                            "(use arm.replace(gravity=0.0))")
-    if not np.isfinite(rate):
-        raise FlexarmError(f"rate = {rate!r}: must be a finite number (rad/s)")
+    rate = float(vector(rate, 1, "rate", needs="give one rate (rad/s)")[0])
     elastic = model.elastic_indices
     ne = elastic.size
     q0 = model.angles_to_q(np.zeros(model.n_joints) if angles is None else angles)

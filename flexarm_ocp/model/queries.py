@@ -2,8 +2,10 @@
 
 :class:`ModelQueries` is the half of :class:`~flexarm_ocp.model.lagrangian.FlexibleArmModel`
 that evaluates the equations the other half builds: the shared vocabulary every layer uses
-(joint/elastic parts of q, the mass matrix at a configuration, tip samples, per-layer caches)
-and the modal analysis of :mod:`flexarm_ocp.model.modes`.  It needs the attributes the model
+(joint/elastic parts of q, the mass matrix at a configuration, tip samples, deflected shapes,
+per-layer caches) and the modal analysis of :mod:`flexarm_ocp.model.modes`.  Every query checks
+its arguments and refuses bad ones with one :class:`~flexarm_ocp.core.errors.ModelInputError`
+line.  It needs the attributes the model
 sets up (``q``, ``dq``, ``nq``, ``nx``, ``joint_indices``, ``elastic_indices``, energies,
 ``mass_matrix``, ``tip``).
 """
@@ -12,8 +14,10 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..core.validation import vector
+from ..core.errors import ModelInputError
+from ..core.validation import integer, not_allowed, vector
 from . import modes as _modes
+from .fem import element_geometric
 
 
 class ModelQueries:
@@ -72,7 +76,71 @@ class ModelQueries:
         -------
         ndarray, shape (nq, nq)
         """
-        return np.array(self.mass_function(np.asarray(q, dtype=float).ravel()))
+        return np.array(self.mass_function(vector(q, self.nq, "q", broadcast=False)))
+
+    def _array(self, value, n, what):
+        """A finite float array of rows of n values (a scalar is repeated), else one error."""
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise not_allowed(what, value, "must be numbers") from None
+        if arr.ndim and arr.shape[-1] != n:
+            raise ModelInputError(f"{what} has {arr.shape[-1]} values (per row); the model "
+                                  f"needs {n}")
+        if not np.all(np.isfinite(arr)):
+            raise not_allowed(what, value, "values must be finite")
+        return arr
+
+    def deflected_shape(self, x, points=21):
+        """World-frame points along every link's deformed centre line.
+
+        Parameters
+        ----------
+        x : array_like, shape (nx,) or (nq,)
+            State (or coordinates).
+        points : int, optional
+            Points per link, including both ends (2 to 10000).
+
+        Returns
+        -------
+        list of ndarray, each (points, 2)
+            One array of (x, y) positions per link, base to tip.
+        """
+        try:
+            size = np.size(np.asarray(x, dtype=float))
+        except (TypeError, ValueError):
+            size = self.nx
+        qv = vector(x, self.nx if size != self.nq else self.nq, "x", broadcast=False,
+                    needs=f"the model needs {self.nx} (a state) or {self.nq} (coordinates)")
+        points = integer(points, "points", 2, 10000)
+        shapes = self.cache("deflected_shape")
+        if points not in shapes:
+            shapes[points] = ca.Function("deflected_shape", [self.q], [
+                self._centre_line(i, points) for i in range(self.n_joints)])
+        res = shapes[points](qv[:self.nq])
+        res = res if isinstance(res, (list, tuple)) else [res]
+        return [np.array(r) for r in res]
+
+    def _centre_line(self, i, points):
+        """SX (points, 2): link i's deformed centre line, r_O + R(α) [X − s(X), w(X)]."""
+        lm, wi = self.links[i], self.q[self.elastic_slices[i]]
+        X = np.linspace(0.0, lm.length, points)
+        N, _ = lm.interpolation(X)
+        w = ca.mtimes(ca.sparsify(ca.DM(N)), wi)
+        along = ca.DM(X)
+        if self.geometric_stiffening:   # s(X) = ½ wᵀG(X)w element by element (fem.py)
+            full, e, partial = lm.foreshortening_parts(X)
+            local = [ca.mtimes(ca.sparsify(ca.DM(B)), wi) for B in lm.element_nodal(
+                np.arange(lm.n_elements))]
+            Ge = ca.DM(element_geometric(lm.length / lm.n_elements))
+            ends = [ca.SX(0)]
+            for we in local:
+                ends.append(ends[-1] + 0.5 * ca.bilin(Ge, we, we))
+            along = along - ca.vertcat(*[ends[f] + 0.5 * ca.bilin(ca.DM(P), local[k], local[k])
+                                         for f, k, P in zip(full, e, partial)])
+        c, s = ca.cos(self._angles[i]), ca.sin(self._angles[i])
+        R = ca.vertcat(ca.horzcat(c, -s), ca.horzcat(s, c))
+        return ca.repmat(self._bases[i].T, points, 1) + ca.mtimes(ca.horzcat(along, w), R.T)
 
     def compose(self, joint, elastic=0.0):
         """Coordinates (or rates, accelerations) from their joint and elastic parts.
@@ -95,7 +163,8 @@ class ModelQueries:
             out[self.joint_indices] = joint
             out[self.elastic_indices] = elastic
             return out
-        joint, elastic = np.asarray(joint, dtype=float), np.asarray(elastic, dtype=float)
+        joint = self._array(joint, self.n_joints, "joint")
+        elastic = self._array(elastic, self.elastic_indices.size, "elastic")
         shape = np.broadcast_shapes(joint.shape[:-1], elastic.shape[:-1])
         out = np.zeros(shape + (self.nq,))
         out[..., self.joint_indices] = joint
@@ -115,7 +184,7 @@ class ModelQueries:
         position : ndarray, shape (N, 2)
         deflection : ndarray, shape (N,)
         """
-        x = np.asarray(x, dtype=float).reshape(-1, self.nx)
+        x = self._array(np.atleast_1d(x), self.nx, "x").reshape(-1, self.nx)
         n = x.shape[0]
         if n == 0:
             return np.zeros((0, 2)), np.zeros(0)

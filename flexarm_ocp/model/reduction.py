@@ -53,7 +53,7 @@ def outboard_load(arm, i):
     return np.array([[m, S], [S, J]])
 
 
-def clamped_link_modes(lm, load):
+def clamped_link_modes(lm, load, count=None):
     """Clamped-free modes of one link with a rigid tip load.
 
     Parameters
@@ -62,17 +62,20 @@ def clamped_link_modes(lm, load):
         The link (full nodal coordinates).
     load : ndarray (2, 2)
         Tip load mass matrix, see :func:`outboard_load`.
+    count : int, optional
+        Compute only the lowest ``count`` modes (default all 2n).
 
     Returns
     -------
     omega : ndarray
         Natural frequencies, rad/s, ascending.
-    phi : ndarray (2n, 2n)
+    phi : ndarray (2n, count)
         Mode shapes, columns, normalised to unit loaded modal mass.
     """
     T = np.vstack([lm.tip_w, lm.tip_slope])
     M = lm.M + T.T @ load @ T
-    lam, phi = scipy.linalg.eigh(lm.K, M)
+    subset = None if count is None else [0, min(int(count), lm.K.shape[0]) - 1]
+    lam, phi = scipy.linalg.eigh(lm.K, M, subset_by_index=subset)
     return np.sqrt(np.maximum(lam, 0.0)), phi
 
 
@@ -126,6 +129,6 @@ def reduce_links(arm, links, modes):
     """
     out = []
     for i, (lm, k) in enumerate(zip(links, modes)):
-        _, phi = clamped_link_modes(lm, outboard_load(arm, i))
-        out.append(lm.with_basis(phi[:, :k]))
+        _, phi = clamped_link_modes(lm, outboard_load(arm, i), count=k)
+        out.append(lm.with_basis(phi))
     return out

@@ -8,6 +8,12 @@ compiled once loads instantly in later runs.  Data that is part of the graph is 
 source: every new set of joint-motion samples compiles its own library.  Nothing is pruned;
 deleting the directory clears the cache.
 
+A library is written under a temporary name and renamed into place (so no run ever sees a
+partial file), and then a sidecar ``<library>.sha256`` with its size and SHA-256 digest, also
+atomically.  Before a cached library is loaded its size and digest are checked against the
+sidecar: a library that is truncated or altered (loading a truncated shared object can kill
+the process with SIGBUS) or has no sidecar is compiled again instead of loaded.
+
 Cache directory: ``$FLEXARM_CACHE``, else ``$XDG_CACHE_HOME/flexarm_ocp``, else
 ``~/.cache/flexarm_ocp`` (created private to the user; point it only at a directory nobody
 else can write, since its libraries are loaded into the process).  Compiler: ``$CC``, else
@@ -75,8 +81,57 @@ def _compiler_identity(cc):
     return f"{cc}|{version}|{sys.platform}|{platform.machine()}"
 
 
+def _digest(path):
+    """(size, SHA-256 hex digest) of a file."""
+    h = hashlib.sha256()
+    size = 0
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+            size += len(block)
+    return size, h.hexdigest()
+
+
+def _sidecar(lib):
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _atomic_write(path, data):
+    """Write ``data`` (bytes) to ``path`` under a temporary name, then rename it into place."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as out:
+            out.write(data)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def verified(lib):
+    """Whether a cached library is whole: its size and SHA-256 digest match its sidecar.
+
+    Parameters
+    ----------
+    lib : pathlib.Path
+        The shared library.
+
+    Returns
+    -------
+    bool
+        False if the library or its sidecar is missing, unreadable or does not match.
+    """
+    try:
+        size, digest = _sidecar(lib).read_text().split()
+        return _digest(lib) == (int(size), digest)
+    except (OSError, ValueError):
+        return False
+
+
 def _build(cc, source, lib):
-    """Compile ``source`` into the shared library ``lib`` (atomically)."""
+    """Compile ``source`` into the shared library ``lib`` (atomically), then its sidecar."""
     folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True, mode=0o700)
     with tempfile.TemporaryDirectory() as tmp:
@@ -88,14 +143,10 @@ def _build(cc, source, lib):
         if done.returncode != 0:
             raise CompilerError(f"{cc} failed on the generated code: "
                                 f"{done.stderr.strip()[:300]}")
-        fd, tmp_lib = tempfile.mkstemp(dir=folder, prefix=f".{lib.name}.")
-        try:
-            with os.fdopen(fd, "wb") as out, open(part, "rb") as built:
-                shutil.copyfileobj(built, out)
-            os.replace(tmp_lib, lib)   # atomic: concurrent runs never see a partial file
-        finally:
-            if os.path.exists(tmp_lib):
-                os.unlink(tmp_lib)
+        data = part.read_bytes()
+        _atomic_write(lib, data)   # atomic: concurrent runs never see a partial file
+        size, digest = len(data), hashlib.sha256(data).hexdigest()
+        _atomic_write(_sidecar(lib), f"{size} {digest}\n".encode())
 
 
 def compile_function(fn, jacobian=True):
@@ -136,7 +187,7 @@ def compile_function(fn, jacobian=True):
     lib = cache_dir() / f"{fn.name()}_{key}.so"
     try:
         for attempt in range(2):
-            if not lib.exists():
+            if not verified(lib):   # missing, truncated or altered: never load it
                 _build(cc, source, lib)
             try:
                 return ca.external(fn.name(), str(lib))
@@ -144,6 +195,7 @@ def compile_function(fn, jacobian=True):
                 if attempt:
                     raise
                 lib.unlink(missing_ok=True)   # a damaged cached library: build it again
+                _sidecar(lib).unlink(missing_ok=True)
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         raise CompilerError(f"compiling {fn.name()} with {cc} into {lib.parent} failed: "
                             f"{' '.join(str(exc).split())[:300]}") from None
