@@ -52,11 +52,13 @@ def run(args) -> int:
                     "angles_rad": [float(a) for a in res.q[model.joint_indices]],
                     "gravity": bool(not args.no_gravity and arm.gravity > 0),
                     "frequencies_hz": [float(f) for f in hz],
-                    "frequencies_rad_s": [float(f) for f in res.frequencies[:k]]})
+                    "frequencies_rad_s": [float(f) for f in res.frequencies[:k]],
+                    "unstable": int(res.unstable), "note": res.note})
         return 0
     kind = "clamped joints" if args.clamped else "free joints"
     print(f"{arm.name}: {arm.n_links} link(s), elements {list(arm.n_elements)}, {kind}")
     print(f"{'mode':>4}  {'Hz':>12}  {'rad/s':>12}")
     for i, (f, w) in enumerate(zip(hz, res.frequencies[:k]), start=1):
-        print(f"{i:>4}  {f:12.5f}  {w:12.4f}")
+        print(f"{i:>4}  {f:12.5f}  {w:12.4f}" + ("  (unstable: divergence rate 2*pi*|f|)"
+                                                  if w < 0 else ""))
     return 0
