@@ -1,9 +1,17 @@
-"""``flexarm simulate``: forward simulation, CSV and figures."""
+"""``flexarm simulate``: forward simulation, CSV and figures, with a progress line on stderr
+for long runs; a failed run writes nothing unless ``--keep-partial`` is given."""
 from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
 
 import numpy as np
 
 from ..io.files import atomic_path
+from ..io.trajectory_csv import read_columns
 from .common import METHOD_NAMES as METHODS   # --method choices without loading the simulation
 from .common import (UsageError, add_model_options, build_model, check_output_path,
                      number_list, parse_angles, positive_float, print_json)
@@ -28,7 +36,9 @@ def add_parser(sub, arm_argument):
     g.add_argument("--torque", type=number_list("--torque", "N m"), metavar="NM",
                    help="constant joint torques, comma-separated (default 0)")
     g.add_argument("--torque-csv", metavar="FILE",
-                   help="torque samples: columns t, tau1, ... (header row; linear hold)")
+                   help="torque samples (N m), linearly interpolated: a CSV with a header "
+                        "naming t and tau1.. (one per joint), e.g. a plan.csv (other columns "
+                        "are ignored); t strictly increasing")
     g.add_argument("--joint-motion-csv", metavar="FILE",
                    help="prescribed joint motion (a stiff servo): a CSV with a header naming "
                         "t and theta1.. (rad), e.g. a plan.csv (other columns are ignored); "
@@ -56,41 +66,29 @@ def add_parser(sub, arm_argument):
                    help="figure: angles, torques, tip deflection and deflected shapes "
                         "(default simulation.png; 'none' to skip)")
     p.add_argument("--animate", metavar="FILE.gif", help="also write an animation")
+    p.add_argument("--keep-partial", action="store_true",
+                   help="when the run fails, write what was computed to FILE.partial.csv "
+                        "(and .partial.png ...); by default a failed run writes nothing")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
 
 
 def _torque_csv(path, n):
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"--torque-csv {path!r}: cannot read it ({exc})") from None
-    if data.shape[1] != n + 1 or data.shape[0] < 2 or np.any(np.diff(data[:, 0]) <= 0):
-        raise UsageError(f"--torque-csv {path!r}: need a header row, then rows of t, tau1.."
-                         f"tau{n} with increasing t (found {data.shape[1]} columns)")
-    return data[:, 0], data[:, 1:]
+    """(times, torques) from the CSV's t and tau1..tau<n> columns, read by name."""
+    names = ["t"] + [f"tau{i}" for i in range(1, n + 1)]
+    cols = read_columns(path, names, f"--torque-csv {path!r}")
+    return cols["t"], np.column_stack([cols[c] for c in names[1:]])
 
 
 def _joint_motion_csv(path, n):
-    """(times, angles) samples from the CSV's t and theta_i columns."""
+    """(times, angles) samples from the CSV's t and theta1..theta<n> columns, read by name."""
     what = f"--joint-motion-csv {path!r}"
-    try:
-        with open(path) as fh:
-            header = [h.strip() for h in fh.readline().strip().split(",")]
-            data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise UsageError(f"{what}: cannot read it ({exc})") from None
-    need = ["t"] + [f"theta{i}" for i in range(1, n + 1)]
-    missing = [c for c in need if c not in header]
-    if missing:
-        raise UsageError(f"{what}: needs a header row with columns {', '.join(need)} "
-                         f"(missing {', '.join(missing)})")
-    if data.shape[0] < 4 or data.shape[1] != len(header):
-        raise UsageError(f"{what}: need at least 4 rows of {len(header)} numbers")
-    t = data[:, header.index("t")]
+    names = ["t"] + [f"theta{i}" for i in range(1, n + 1)]
+    cols = read_columns(path, names, what, min_rows=4)
+    t = cols["t"]
     if abs(t[0]) > 1e-12:
         raise UsageError(f"{what}: t must start at 0 (starts at {t[0]:g})")
-    return t, data[:, [header.index(c) for c in need[1:]]]
+    return t, np.column_stack([cols[c] for c in names[1:]])
 
 
 def run(args) -> int:
@@ -104,12 +102,16 @@ def run(args) -> int:
     Returns
     -------
     int
-        Exit status.
+        Exit status: 0, or 1 for a failed run (its message on stderr).
     """
     from ..simulation.driver import simulate   # heavy: imported when the command runs
+    from ..simulation.inputs import MAX_ANGLE   # as above (the simulation layer loads casadi)
     for opt, path in (("--out", args.out), ("--plot", args.plot), ("--animate", args.animate)):
         if path and path != "none":
             check_output_path(path, opt)
+    if args.theta0 is not None and max(abs(a) for a in args.theta0) > MAX_ANGLE:
+        raise UsageError(f"--theta0 = {max(args.theta0, key=abs):g} rad is not allowed: joint "
+                         f"angles must be within +-{MAX_ANGLE:g} rad")
     paper_run = args.arm is None and args.stiffening is None
     if paper_run:   # no arm and no model choice: the paper's run, on the paper's model
         args.stiffening = False
@@ -127,28 +129,176 @@ def run(args) -> int:
             raise UsageError("--theta0 does not apply with --joint-motion-csv: the motion "
                              "file gives the initial angles")
         motion, x0 = _joint_motion_csv(args.joint_motion_csv, model.n_joints), None
-    res = simulate(model, args.t_final, x0=x0, torque=torque, hold=hold,
-                   joint_motion=motion, output_dt=args.output_dt, method=args.method,
-                   rtol=args.rtol, compiled=args.compiled, step_size=args.step_size)
-    res.to_csv(args.out)
-    if args.plot and args.plot != "none":
-        _figure(res, args.plot)
-    if args.animate:
-        res.animate(args.animate)
+    with _Progress(sys.stderr, args.t_final) as progress:
+        res = simulate(model, args.t_final, x0=x0, torque=torque, hold=hold,
+                       joint_motion=motion, output_dt=args.output_dt, method=args.method,
+                       rtol=args.rtol, compiled=args.compiled, step_size=args.step_size,
+                       progress=progress)
+    written = _write(res, args)
     report = res.summary()
+    report["status"] = "success" if res.success else "failed"
     report["stiffening"] = model.stiffening
+    report["wrote"] = written
     undamped = all(l.damping == 0 and l.joint_friction == 0 for l in arm.links)
     if not (undamped and torque is None and motion is None):
         report["energy_drift"] = None
+    for key in ("energy_drift", "max_tip_deflection_m"):   # JSON has no NaN or infinity
+        if report[key] is not None and not math.isfinite(report[key]):
+            report[key] = None
+    if not res.success:   # one line on stderr: what failed, when, and what was written
+        n = res.t.size
+        samples = f"{n} sample{'s' if n != 1 else ''} to t = {res.t[-1] if n else 0.0:g} s"
+        kept = (f"kept the {samples} in " + " and ".join(written) if written else
+                "wrote nothing" + ("" if args.keep_partial or not n else
+                                   f" (--keep-partial writes the {samples} to "
+                                   f"{_partial(args.out)})"))
+        report["message"] = f"{res.message}; {kept}"
+        if args.json:   # main prints the report's message as the stderr line
+            print_json(report)
+        else:
+            print(f"flexarm simulate: {res.message}; {_steps(res)}; {kept}", file=sys.stderr)
+        return 1
     if args.json:
         print_json(report)
     else:
         kind = ("the paper's run on the paper's unstiffened model (--stiffening for the "
                 "geometrically consistent one)" if paper_run else f"stiffening {model.stiffening}")
-        print(f"{arm.name}, {kind}: {res.message}; {res.steps} steps in {res.wall_time:.2f} s; "
-              f"max tip deflection {1e3 * res.max_tip_deflection:.3f} mm; wrote {args.out}"
-              + (f" and {args.plot}" if args.plot and args.plot != "none" else ""))
-    return 0 if res.success else 1
+        print(f"{arm.name}, {kind}: {res.message}; {_steps(res)}; "
+              f"max tip deflection {1e3 * res.max_tip_deflection:.3f} mm; wrote "
+              + " and ".join(written))
+    return 0
+
+
+def _steps(res):
+    """'914 steps in 0.01 s'."""
+    return f"{res.steps} step{'s' if res.steps != 1 else ''} in {res.wall_time:.2f} s"
+
+
+def _partial(path):
+    """``<stem>.partial<suffix>``: where a failed run's result goes with --keep-partial."""
+    stem, suffix = os.path.splitext(path)
+    return f"{stem}.partial{suffix}"
+
+
+def _write(res, args):
+    """Write the CSV and figures (a failed run: nothing, or with --keep-partial the partial
+    result under ``.partial`` names); the names written."""
+    if not res.success and not (args.keep_partial and res.t.size):
+        return []
+    name = (lambda p: p) if res.success else _partial
+    written = [name(args.out)]
+    res.to_csv(written[0])
+    if args.plot and args.plot != "none":
+        written.append(name(args.plot))
+        _figure(res, written[-1])
+    if args.animate:
+        written.append(name(args.animate))
+        res.animate(written[-1])
+    return written
+
+
+class _Progress:
+    """The progress line of a run that takes longer than :attr:`DELAY` s, on ``stream``
+    (simulate's ``progress`` callback): time reached of t_final, percentage, elapsed and
+    estimated remaining time.  On a terminal one line rewritten in place (carriage return) at
+    most every :attr:`TTY_EVERY` s, also between chunks; otherwise a line at most every
+    :attr:`LOG_EVERY` s.
+
+    Parameters
+    ----------
+    stream : file
+        Where to write (stderr).
+    t_final : float
+        The requested final time (s).
+    clock : callable, optional
+        Wall time in seconds (``time.perf_counter``).
+    """
+
+    DELAY, TTY_EVERY, LOG_EVERY = 2.0, 0.25, 5.0
+
+    def __init__(self, stream, t_final, clock=time.perf_counter):
+        self.stream, self.T, self.t, self.clock = stream, float(t_final), 0.0, clock
+        try:
+            self.tty = stream.isatty()
+        except (AttributeError, ValueError):
+            self.tty = False
+        self.t0, self.last, self.width = clock(), -math.inf, 0
+        self._lock, self._stop, self._thread = threading.Lock(), threading.Event(), None
+
+    def __call__(self, t, t_final):
+        """Record the time reached (the simulate callback).
+
+        Parameters
+        ----------
+        t : float
+            Time reached (s).
+        t_final : float
+            Requested final time (s).
+        """
+        self.t, self.T = t, t_final
+        self._show(tick=False)
+
+    def line(self, now):
+        """The progress text at wall time ``now``.
+
+        Parameters
+        ----------
+        now : float
+            Wall time (of ``clock``).
+
+        Returns
+        -------
+        str
+        """
+        elapsed, f = now - self.t0, min(1.0, self.t / self.T)
+        text = (f"flexarm simulate: t = {self.t:.4g} of {self.T:g} s ({100 * f:.0f} %), "
+                f"{_duration(elapsed)} elapsed")
+        return text + (f", about {_duration(elapsed * (1 - f) / f)} left" if f > 0 else "")
+
+    def _show(self, tick):
+        now = self.clock()
+        if now - self.t0 < self.DELAY:
+            return
+        with self._lock:
+            if self.tty and now - self.last >= self.TTY_EVERY:
+                text = self.line(now)
+                self.stream.write("\r" + text + " " * max(0, self.width - len(text)))
+                self.width = len(text)
+            elif not self.tty and not tick and now - self.last >= self.LOG_EVERY:
+                self.stream.write(self.line(now) + "\n")
+            else:
+                return
+            self.stream.flush()
+            self.last = now
+
+    def _tick(self):
+        while not self._stop.wait(self.TTY_EVERY):
+            self._show(tick=True)
+
+    def __enter__(self):
+        if self.tty:   # the elapsed time also moves while one chunk runs
+            self._thread = threading.Thread(target=self._tick, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        if self.width:   # clear the line for what follows
+            self.stream.write("\r" + " " * self.width + "\r")
+            self.stream.flush()
+        return False
+
+
+def _duration(seconds):
+    """A duration for the progress line: 12 s, 3 min 5 s, 2 h 4 min."""
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60} s"
+    return f"{s // 3600} h {s % 3600 // 60} min"
 
 
 def _figure(res, path):

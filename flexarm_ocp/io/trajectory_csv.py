@@ -3,9 +3,13 @@
 One header row then one row per time: ``t``, joint angles ``theta1…``, joint rates
 ``dtheta1…``, elastic coordinates ``w1_2, wp1_2, …``, their rates ``dw1_2, dwp1_2, …``, torques
 ``tau1…``, ``tip_x``, ``tip_y``, ``tip_deflection``.  Files are written atomically.
+:func:`read_columns` reads input tables (torque samples, joint motions) by column name, so that
+any such file — e.g. a plan's CSV — can be given where ``t`` and ``tau1…`` (or ``theta1…``)
+are needed.
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 
@@ -122,3 +126,100 @@ def read_trajectory_csv(path):
             "tau": data[:, taus], "tip_position": data[:, -3:-1], "tip_deflection": data[:, -1],
             "state_names": names, "input_names": [header[i] for i in taus],
             "joint_indices": np.array([order.index(j) for j in joints])}
+
+
+def read_columns(path, names, what=None, min_rows=2):
+    """Named numeric columns of a CSV file with a header row; other columns are ignored.
+
+    Every data row must have as many fields as the header, every needed field must be a finite
+    number, and the times ``t`` (when asked for) must increase strictly.  Blank lines are
+    skipped.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+    names : list of str
+        The columns needed, e.g. ``["t", "tau1"]``.
+    what : str, optional
+        How the file is named in messages (default: its path).
+    min_rows : int, optional
+        Fewest data rows.
+
+    Returns
+    -------
+    dict
+        name -> ndarray (one value per row).
+
+    Raises
+    ------
+    ModelInputError
+        With one line naming the file, what is wrong (a missing header or column, the line of
+        a bad row) and what is allowed.
+    """
+    src = what or os.fspath(path)
+    need = ", ".join(names)
+    try:
+        with open(path, newline="") as fh:
+            lines = fh.read().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ModelInputError(f"{src}: cannot read it ({getattr(exc, 'strerror', None) or exc})"
+                              ) from None
+    header = [h.strip() for h in lines[0].split(",")] if lines else []
+    if not any(header):
+        raise ModelInputError(f"{src}: the file is empty: give a header row naming the columns "
+                              f"{need}, then one row per time")
+    if all(_is_number(h) for h in header):
+        raise ModelInputError(f"{src}: no header row (the first line is numbers): the first "
+                              f"line must name the columns, with {need} among them (other "
+                              "columns are ignored)")
+    missing = [n for n in names if n not in header]
+    if missing:
+        raise ModelInputError(f"{src}: no column {', '.join(missing)} (the header has "
+                              f"{', '.join(h for h in header[:12] if h)}"
+                              f"{', ...' if len(header) > 12 else ''}): the header must name "
+                              f"{need}; other columns are ignored")
+    twice = [n for n in names if header.count(n) > 1]
+    if twice:
+        raise ModelInputError(f"{src}: column {twice[0]} appears {header.count(twice[0])} "
+                              "times in the header; each column once")
+    cols = [header.index(n) for n in names]
+    rows, where = [], []
+    for lineno, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        fields = line.split(",")
+        if len(fields) != len(header):
+            raise ModelInputError(f"{src}: line {lineno} has {len(fields)} fields; the header "
+                                  f"has {len(header)} columns")
+        row = []
+        for n, c in zip(names, cols):
+            try:
+                v = float(fields[c])
+            except ValueError:
+                v = float("nan") if not fields[c].strip() else None
+            if v is None or not math.isfinite(v):
+                raise ModelInputError(f"{src}: line {lineno}, column {n} = "
+                                      f"{fields[c].strip()!r}: must be a finite number")
+            row.append(v)
+        rows.append(row)
+        where.append(lineno)
+    if len(rows) < min_rows:
+        raise ModelInputError(f"{src}: {len(rows)} data row(s); at least {min_rows} are needed")
+    data = np.array(rows).reshape(-1, len(names))
+    out = {n: data[:, i] for i, n in enumerate(names)}
+    if "t" in out:
+        back = np.flatnonzero(np.diff(out["t"]) <= 0)
+        if back.size:
+            i = int(back[0])
+            raise ModelInputError(f"{src}: line {where[i + 1]}: t = {out['t'][i + 1]:g} after "
+                                  f"{out['t'][i]:g}; t must increase strictly from row to row")
+    return out
+
+
+def _is_number(text):
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

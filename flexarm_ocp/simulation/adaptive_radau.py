@@ -123,7 +123,7 @@ class Radau5:
         self.atol = self.rtol * atol / rtol
         self.kappa = max(10 * EPS / self.rtol, min(0.03, self.rtol ** 0.5))  # Newton stop
         self.steps = self.rejected = self.jacobians = self.factorizations = self.iterations = 0
-        self.equations = None
+        self.equations, self._reached = None, 0
         self.t, self.q, self.v, self.a = None, None, None, None
 
     def start(self, t, q, v, equations):
@@ -208,9 +208,19 @@ class Radau5:
         Raises
         ------
         StepFailure
-            When the step size falls to round-off or a step limit is exceeded.
+            When the step size falls to round-off or a step limit is exceeded; its ``done``
+            holds the states at the outputs reached before.
         """
-        out, k, count = np.empty((len(outputs), 2 * self.n)), 0, 0
+        out = np.empty((len(outputs), 2 * self.n))
+        try:
+            return self._advance(t_end, outputs, out)
+        except StepFailure as exc:
+            exc.done = out[:self._reached]   # the outputs before the failure
+            raise
+
+    def _advance(self, t_end, outputs, out):
+        """The loop of :meth:`advance`, filling ``out`` (``_reached``: outputs done)."""
+        k = count = self._reached = 0
         while k < len(outputs):
             h_nat = self.h = min(self.h, self.h_max)
             rest = t_end - self.t
@@ -218,8 +228,8 @@ class Radau5:
             h = rest if clipped else h_nat
             if h <= 10 * EPS * max(1.0, abs(self.t)):
                 raise StepFailure(self.why_small)
-            count += 1
-            if count > MAX_STEPS * len(outputs):
+            count += 1   # steps since the last output time passed
+            if count > MAX_STEPS:
                 raise StepFailure(f"more than {MAX_STEPS} steps in one output interval")
             state = self._step(h)
             if state is None:
@@ -229,11 +239,12 @@ class Radau5:
                 self.t = t_end        # land exactly
                 self.h = max(self.h, h_nat)
             while k < len(outputs) and outputs[k] <= self.t + 1e-12 * max(1.0, abs(t_end)):
+                count = 0
                 if k == len(outputs) - 1 or abs(outputs[k] - self.t) <= 1e-13 * max(1.0, self.t):
                     out[k] = np.r_[self.q, self.v]
                 else:
                     out[k] = self._dense(outputs[k], t0, q0, v0, W, self.t - t0)
-                k += 1
+                k = self._reached = k + 1
         return out
 
     why_small = "the step size fell to round-off (Newton iteration or error test failing)"

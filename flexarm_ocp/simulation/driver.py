@@ -1,6 +1,7 @@
 """Forward simulation of a :class:`~flexarm_ocp.model.FlexibleArmModel`: :func:`simulate`.
 
-:func:`simulate` checks its arguments (:func:`_checked_request`), runs the request in its input
+:func:`simulate` checks its arguments
+(:func:`~flexarm_ocp.simulation.request.checked_request`), runs the request in its input
 mode — prescribed torque (:func:`_prescribed_torque`), digital controller
 (:func:`_digital_controller`), continuous callable (:func:`_continuous_input`) or prescribed
 joint motion (:func:`_joint_motion`), each giving states and torques on the output grid — and
@@ -10,7 +11,6 @@ builds the :class:`~flexarm_ocp.simulation.results.SimulationResult`.  The integ
 """
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -18,90 +18,20 @@ from typing import Callable
 
 import numpy as np
 
-from ..core.errors import FlexarmWarning, ModelInputError
+from ..core.errors import FlexarmWarning
+from ..core.interrupt import check as check_interrupt
 from ..core.interrupt import interruptible
-from ..core.validation import callable_or_none, not_allowed, one_line, positive
+from ..core.validation import callable_or_none
 from ..model.validity import unstiffened_validity_messages
-from .inputs import (PyFunction, blowup_check, checked, initial_state, interval_torque,
-                     merge_breakpoints, motion_input, torque_samples, vector_function)
-from .integrators import METHODS, March, driven_acceleration, integrator_class
-from .marching import chunk_length, march_chunks
+from .callables import PyFunction, python_input
+from .inputs import (blowup_check, checked, initial_state, interval_torque, merge_breakpoints,
+                     motion_input, torque_samples, vector_function)
+from .integrators import METHODS, March, driven_acceleration
+from .marching import march_chunks
+from .request import MAX_FIXED_STEPS, MAX_OUTPUT_ROWS, MAX_RTOL, checked_request
 from .results import SimulationResult
 
-__all__ = ["simulate", "METHODS", "MAX_RTOL"]
-
-#: the largest relative tolerance of the adaptive methods
-MAX_RTOL = 1e-2
-
-
-# ------------------------------------------------------------------ checked arguments
-@dataclass(frozen=True)
-class _Request:
-    """The checked numbers of a :func:`simulate` call."""
-
-    grid: np.ndarray              # output times 0..T
-    integrator: type              # the March subclass of the method
-    sub: int                      # fixed steps per output interval (1: adaptive)
-    rtol: float
-    atol: float
-    control_period: float | None
-    max_deflection: float | None
-
-
-def _checked_request(model, t_final, torque, controller, joint_motion, output_dt, method,
-                     rtol, atol, control_period, hold, step_size, max_deflection):
-    """Check the arguments of :func:`simulate` (those the input modes do not parse).
-
-    Parameters
-    ----------
-    model, t_final, torque, controller, joint_motion, output_dt, method, rtol, atol, \
-control_period, hold, step_size, max_deflection
-        As for :func:`simulate`.
-
-    Returns
-    -------
-    _Request
-
-    Raises
-    ------
-    ModelInputError
-        For an invalid argument, with a one-line message.
-    """
-    if not all(hasattr(model, a) for a in ("forward_dynamics", "implicit_dynamics", "nx")):
-        raise not_allowed("model", model, "must be a FlexibleArmModel")
-    T = positive(t_final, "t_final")
-    dt = max(1e-3, T / 2000) if output_dt is None else positive(output_dt, "output_dt")
-    integrator = integrator_class(method)
-    rtol, atol = positive(rtol, "rtol"), positive(atol, "atol")
-    if rtol > MAX_RTOL:
-        raise not_allowed("rtol", rtol, f"must be at most {MAX_RTOL:g} (a larger relative "
-                          "tolerance leaves no correct digit)")
-    given = [n for n, v in (("torque", torque), ("controller", controller),
-                            ("joint_motion", joint_motion)) if v is not None]
-    if len(given) > 1:
-        raise ModelInputError(one_line("give at most one of torque, controller and "
-                                       f"joint_motion, not {given}"))
-    callable_or_none(controller, "controller", "controller(t, x)")
-    if not isinstance(joint_motion, tuple):  # tuples are samples, checked by motion_input
-        callable_or_none(joint_motion, "joint_motion", "joint_motion(t)")
-    if control_period is not None:
-        control_period = positive(control_period, "control_period")
-        if controller is None:
-            raise ModelInputError("control_period needs a controller")
-    if hold not in ("zoh", "linear"):
-        raise not_allowed("hold", hold, "use 'zoh' or 'linear'")
-    dmax = None if max_deflection is None else positive(max_deflection, "max_deflection")
-    grid = np.linspace(0.0, T, max(1, math.ceil(T / dt - 1e-9)) + 1)
-    sub = 1
-    if integrator.fixed_step(method):
-        step = min(1e-3, grid[1]) if step_size is None else positive(step_size, "step_size")
-        sub = max(1, math.ceil(grid[1] / step - 1e-9))  # fixed steps per output interval
-    elif step_size is not None:
-        raise not_allowed("step_size", step_size, f"method {method!r} chooses its own steps "
-                          "(set rtol/atol); step_size applies to the fixed-step methods "
-                          "radau, rosenbrock and rk4")
-    integrator.check_allowed(model, torque, controller, control_period, joint_motion)
-    return _Request(grid, integrator, sub, rtol, atol, control_period, dmax)
+__all__ = ["simulate", "METHODS", "MAX_RTOL", "MAX_OUTPUT_ROWS", "MAX_FIXED_STEPS"]
 
 
 # ------------------------------------------------------------------------ input modes
@@ -142,7 +72,7 @@ def _prescribed_torque(run, x0, torque, hold):
     times, vals = torque_samples(torque, run.model.n_joints)
     g, mask = merge_breakpoints(run.grid, times)
     tau0, slope = interval_torque(g, times, run.clip(vals), hold)
-    X, failure = march_chunks(run.march, "input", chunk_length(g.size - 1), g, x0, tau0, slope,
+    X, failure = march_chunks(run.march, "input", run.march.chunk(g.size - 1), g, x0, tau0, slope,
                               run.check)
     seg = np.minimum(np.arange(len(X)), g.size - 2)  # the last point: the last interval
     tau_all = tau0[seg] + slope[seg] * g[:len(X), None]
@@ -226,9 +156,18 @@ def _continuous_input(run, x0, torque, controller):
         controller.reset()
     x0 = initial_state(model, x0)
     checked(fn, (0.0, x0), what)
+    user = controller if controller is not None else torque
+    if hasattr(user, "reset"):   # a controller with state: called back from Python
+        cb = PyFunction(what, fn, model.nx, nu)
+    else:   # a pure function of (t, x) traces into the graph when it can
+        d = 1e-2 * (1.0 + np.abs(x0)) * np.cos(np.arange(x0.size))
+        T = grid[-1]
+        probes = [(0.0, x0), (0.29 * T, x0 + d), (0.71 * T, x0 - d), (T, x0 + 2 * d)]
+        cb = python_input(user, fn, model.nx, nu, what, probes, stacklevel=4,
+                          warn=run.march.slow_callbacks)
     zeros = np.zeros((grid.size - 1, nu))
-    x, failure = march_chunks(run.march, "callback", chunk_length(grid.size - 1), grid, x0,
-                              zeros, zeros, run.check, PyFunction(what, fn, model.nx, nu))
+    x, failure = march_chunks(run.march, "callback", run.march.chunk(grid.size - 1), grid, x0,
+                              zeros, zeros, run.check, cb)
     tau = np.array([run.clip(fn(ti, xi)) for ti, xi in zip(grid, x)]).reshape(-1, nu)
     return x, tau, failure
 
@@ -253,11 +192,11 @@ def _joint_motion(run, x0, joint_motion):
         When and why the run stopped early.
     """
     model, grid, nu, nq = run.model, run.grid, run.model.n_joints, run.model.nq
-    jm, motion = motion_input(joint_motion, nu)
+    jm, motion = motion_input(joint_motion, nu, grid[-1], run.march.slow_callbacks)
     x0 = initial_state(model, x0, checked(jm, (0.0,), "joint_motion(t)")[:nu])
     e = model.elastic_indices
     zeros = np.zeros((grid.size - 1, nu))
-    Xe, failure = march_chunks(run.march, "joint", chunk_length(grid.size - 1), grid,
+    Xe, failure = march_chunks(run.march, "joint", run.march.chunk(grid.size - 1), grid,
                                np.r_[x0[e], x0[nq + e]], zeros, zeros, run.check, motion,
                                embed=lambda X: _embed(model, X))
     n_out = Xe.shape[0]
@@ -291,7 +230,8 @@ def _drive_torque(model, x, Xe, P):
 # ------------------------------------------------------------------------------ simulate
 def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion=None,
              output_dt=None, method="cvodes", rtol=1e-8, atol=1e-10, control_period=None,
-             hold="zoh", step_size=None, saturate=False, max_deflection=None, compiled=False):
+             hold="zoh", step_size=None, saturate=False, max_deflection=None, compiled=False,
+             progress=None):
     """Simulate the arm forward in time.
 
     Parameters
@@ -304,28 +244,43 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         None: at rest at zero joint angles in the static equilibrium under gravity (the joints
         are then released unless a torque holds them).  ``n_joints`` values: joint angles, at
         rest in the static equilibrium there.  ``nq`` values: coordinates q, zero rates.
-        ``nx`` values: the full state [q; q̇].
+        ``nx`` values: the full state [q; q̇].  Joint angles within ±1e6 rad
+        (:data:`~flexarm_ocp.simulation.inputs.MAX_ANGLE`).
     torque : float, array_like, tuple or callable, optional
         Joint torques (N m): None (zero); a constant (scalar or one per joint); samples
-        ``(times, values)`` held by ``hold``; or ``torque(t, x)`` evaluated continuously.
+        ``(times, values)`` held by ``hold``; or ``torque(t, x)`` evaluated continuously.  Any
+        finite torque is accepted; one that makes the state diverge ends the run as a failure
+        (below).  A callable written with arithmetic, numpy functions of scalars (``np.sin``,
+        ``np.where``, ``np.clip``) or casadi operations is traced once on CasADi symbols (t a
+        scalar symbol, x a numpy array of them, so ``K @ x`` and ``x[i]`` work) and, when the
+        traced expression equals the direct call at a few probe points, evaluated inside the
+        integrator (:mod:`flexarm_ocp.simulation.tracing`; 15x faster on 20 s of the lab rig).
+        One that does not trace (``if`` on values, ``float(t)``, numpy-only calls) is called
+        from Python at every evaluation of the dynamics, with one ``FlexarmWarning`` saying how
+        to make it fast.  It is called a few more times (on symbols and at the probes): give a
+        pure function of (t, x).
     controller : callable or object, optional
         ``controller(t, x) -> torque``; its ``reset()``, if any, is called first.  With
         ``control_period`` it is evaluated at t = k*period only and its output held (zero-order
-        hold, as a digital controller); otherwise continuously.
+        hold, as a digital controller); otherwise continuously, and then a plain function
+        (without ``reset``) is traced as ``torque`` is (above); a controller object with
+        ``reset()`` keeps its state and is called from Python.
     joint_motion : callable, casadi.Function or tuple, optional
         ``joint_motion(t) -> (angles, rates, accelerations)`` prescribes every joint; or
         samples ``(times, angles)`` (at least 4, from t <= 0), interpolated by a C² cubic
-        spline evaluated inside the integrator (much faster than a Python callable), the last
-        pose held after the last sample; or a ``casadi.Function`` t → [angles; rates;
-        accelerations], also evaluated inside the integrator (e.g.
-        ``profiles.spin_up(..., casadi=True)``).  The
+        spline evaluated inside the integrator, the last pose held after the last sample; or a
+        ``casadi.Function`` t → [angles; rates; accelerations], also evaluated inside the
+        integrator (e.g. ``profiles.spin_up(..., casadi=True)``).  A Python callable is traced
+        as ``torque`` is (above) and, when that fails, called from Python.  The
         elastic coordinates obey M_ee a_e = −f_e − M_ej θ̈ and ``res.tau`` is the drive torque,
         the joint rows of M a + f.  The output holds the prescribed joint states; the initial
         elastic state comes from ``x0`` (None: static equilibrium at the initial angles).
     output_dt : float, optional
         Output spacing (s), default ``max(1e-3, t_final/2000)``.  The grid has
-        N = ceil(t_final/output_dt) equal intervals.  Torque sample times and control instants
-        are integration breakpoints but are not reported.
+        N = ceil(t_final/output_dt) equal intervals, at most
+        :data:`~flexarm_ocp.simulation.request.MAX_OUTPUT_ROWS` = 1,000,000 rows (0.27 GB of
+        states for the 8-element paper arm; a larger grid is refused at once).  Torque sample
+        times and control instants are integration breakpoints but are not reported.
     method : {'cvodes', 'adams', 'idas', 'radau5', 'rosenbrock', 'rk4', 'radau'}, optional
         Adaptive: 'cvodes' (default; variable-order BDF, stiff, exact Jacobian), 'adams'
         (CVODES Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the
@@ -348,7 +303,8 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         where those carry much energy (the default start below: released from the static
         equilibrium) that changes the motion, so check against an adaptive run.  'radau'
         retries an interval whose Newton iteration does not converge with up to 64 times
-        smaller steps; it cannot call Python (no ``torque(t, x)``, no continuous controller).
+        smaller steps; it cannot call Python (no ``torque(t, x)``, no continuous controller,
+        a ``joint_motion(t)`` only when it traces).
     rtol, atol : float, optional
         Tolerances of the adaptive methods (rtol at most :data:`MAX_RTOL` = 1e-2).
     control_period : float, optional
@@ -358,7 +314,14 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         held.  With 'zoh' the torque reported at a sample time is the new value.
     step_size : float, optional
         Step of the fixed-step methods (s); default ``min(1e-3, output spacing)``.  Refused
-        with an adaptive method, which chooses its own steps.
+        with an adaptive method, which chooses its own steps; refused when the run would take
+        more than :data:`~flexarm_ocp.simulation.request.MAX_FIXED_STEPS` = 10,000,000 steps
+        ('radau': more than 1000 per output interval).  A step that does not resolve the arm's
+        lowest elastic mode at the initial configuration (ω₁·step > 0.5, clamped frequencies
+        for a joint motion: the L-stable methods would damp the vibration away or diverge)
+        gives a failed result that was not started (no samples); 'rk4' beyond its stability
+        bound for the highest mode (ω_max·step > 2.78) a failed run.  Both messages give the
+        reason and the largest allowed step.
     saturate : bool, optional
         Clip applied torques to the links' ``torque_limit`` (default False: unlimited).
     max_deflection : float, optional
@@ -370,49 +333,116 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         side that calls Python — torque(t, x), a continuous controller, a callable joint motion
         — is not compiled (a digital controller's is: the controller runs between integrator
         calls).
-        ``stats["compiled"]`` says whether compiled code ran.
+        ``stats["compiled"]`` says whether compiled code ran.  A traced callable is not
+        compiled (it would be compiled anew on every run).
+    progress : callable, optional
+        ``progress(t, t_final)``, called with the time reached after every chunk of the march
+        (a sixteenth of the run, for 'radau' at most 1000 steps; with a digital controller
+        every control period); the command line's progress line uses it.  It must be quick.
 
     Returns
     -------
     SimulationResult
-        ``success`` is False when the integrator failed or the state blew up (non-finite, or a
-        nodal deflection beyond the threshold); the samples before are kept and ``message``
-        says when and why.  With a digital controller the last sample reports the torque held
-        over the last period.
+        ``success`` is False when the integrator failed, the state blew up (a nodal deflection
+        beyond the threshold, or rates beyond floating point range) or any state, torque, tip
+        or energy became non-finite; the samples before are kept (``t[-1]`` is the time
+        reached; ``summary()`` reports it as ``t_reached`` beside the requested ``t_final``)
+        and ``message`` says when and why, with the deflection reached.  What CasADi's solvers
+        print is not shown; what matters of it is in ``message``.  With a digital controller
+        the last sample reports the torque held over the last period.
 
     Raises
     ------
     ModelInputError
         For invalid arguments, with a one-line message.
+    KeyboardInterrupt
+        On Ctrl-C, also inside CasADi: measured within 1.5 ms in cvodes, radau5, the digital
+        controller loop and Python callbacks, within 0.33 s in 'radau' (8 elements).
     """
     wall0 = time.perf_counter()
-    req = _checked_request(model, t_final, torque, controller, joint_motion, output_dt, method,
-                           rtol, atol, control_period, hold, step_size, max_deflection)
+    with interruptible():   # Ctrl-C stops the run even inside CasADi's solvers
+        try:
+            return _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt,
+                             method, rtol, atol, control_period, hold, step_size, saturate,
+                             max_deflection, compiled, progress, wall0)
+        except Exception:   # e.g. a SystemError of a C call that a Ctrl-C interrupted
+            check_interrupt()
+            raise
+
+
+def _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt, method, rtol,
+              atol, control_period, hold, step_size, saturate, max_deflection, compiled,
+              progress, wall0):
+    """The body of :func:`simulate` (same arguments; ``wall0`` its start time)."""
+    req = checked_request(model, t_final, x0, torque, controller, joint_motion, output_dt,
+                          method, rtol, atol, control_period, hold, step_size, max_deflection)
+    callable_or_none(progress, "progress", "progress(t, t_final)")
     limits = model.torque_limits
     clip = (lambda v: np.clip(v, -limits, limits)) if saturate else (lambda v: v)
     march = req.integrator(model, method, req.rtol, req.atol, req.sub,
                            limits if saturate else None, bool(compiled))
-    run = _Run(model, req.grid, march, blowup_check(model, req.max_deflection), clip)
-    with interruptible():   # Ctrl-C stops the run even inside CasADi's integrators
-        if joint_motion is not None:
-            x, tau, failure = _joint_motion(run, x0, joint_motion)
-        elif controller is not None and req.control_period is not None:
-            x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
-        elif controller is not None or callable(torque):
-            x, tau, failure = _continuous_input(run, x0, torque, controller)
-        else:
-            x, tau, failure = _prescribed_torque(run, x0, torque, hold)
+    run = _Run(model, req.grid, march, _reporting(blowup_check(model, req.max_deflection),
+                                                  progress, req.grid[-1]), clip)
+    if req.unresolved:   # a fixed step that would damp the arm's vibration away: not run
+        return SimulationResult.from_model(
+            model, np.zeros(0), np.zeros((0, model.nx)), np.zeros((0, model.n_joints)),
+            success=False, message=req.unresolved, wall_time=time.perf_counter() - wall0,
+            t_requested=req.grid[-1], stats={"method": method, "step_size": req.grid[1] / req.sub})
+    if joint_motion is not None:
+        x, tau, failure = _joint_motion(run, x0, joint_motion)
+    elif controller is not None and req.control_period is not None:
+        x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
+    elif controller is not None or callable(torque):
+        x, tau, failure = _continuous_input(run, x0, torque, controller)
+    else:
+        x, tau, failure = _prescribed_torque(run, x0, torque, hold)
     fixed = req.integrator.fixed_step(method)
     stats = {"method": method, "rtol": req.rtol, "atol": req.atol,
              "build_time": march.build_time, "compiled": march.compiled_used,
              "step_size": req.grid[1] / req.sub if fixed else None}
     t_out = req.grid[:x.shape[0]]
-    ok = failure is None
     rates = np.abs(x[:, model.nq + model.joint_indices]) if x.size else np.zeros(1)
-    for msg in unstiffened_validity_messages(model, np.max(rates, initial=0.0)):
-        warnings.warn(msg, FlexarmWarning, stacklevel=2)
-    return SimulationResult.from_model(model, t_out, x, tau, success=ok,
-                                       message=f"reached t = {req.grid[-1]:g} s" if ok
-                                       else failure,
-                                       wall_time=time.perf_counter() - wall0,
-                                       steps=march.steps or t_out.size, stats=stats)
+    with np.errstate(all="ignore"):
+        fast = np.max(np.nan_to_num(rates, nan=0.0), initial=0.0)
+    for msg in unstiffened_validity_messages(model, fast):
+        warnings.warn(msg, FlexarmWarning, stacklevel=3)
+    res = SimulationResult.from_model(model, t_out, x, tau, t_requested=req.grid[-1])
+    bad = _first_non_finite(res)
+    if bad is not None:   # the honest end of the run: the last sample where all is finite
+        failure = failure or bad[1]
+        res = SimulationResult.from_model(model, t_out[:bad[0]], x[:bad[0]], tau[:bad[0]],
+                                          t_requested=req.grid[-1])
+    if req.unstable:
+        failure = f"{failure}; {req.unstable}" if failure else req.unstable
+    res.success = failure is None
+    res.message = f"reached t = {req.grid[-1]:g} s" if failure is None else failure
+    res.wall_time, res.steps, res.stats = (time.perf_counter() - wall0,
+                                           march.steps or t_out.size, stats)
+    return res
+
+
+def _reporting(check, progress, T):
+    """The blow-up check, reporting the time reached to ``progress`` after every chunk."""
+    if progress is None:
+        return check
+
+    def checked_and_reported(X, times):
+        bad = check(X, times)
+        if bad is None and len(times):
+            progress(float(times[-1]), float(T))
+        return bad
+    return checked_and_reported
+
+
+def _first_non_finite(res):
+    """(index, message) of the first sample with a non-finite state, torque, tip or energy."""
+    parts = (("state", res.x), ("torque", res.tau), ("tip position", res.tip_position),
+             ("tip deflection", res.tip_deflection[:, None]), ("energy", res.energies))
+    ok = np.ones(res.t.size, bool)
+    for _, a in parts:
+        ok &= np.all(np.isfinite(a), axis=1)
+    if ok.all():
+        return None
+    i = int(np.argmin(ok))
+    what = next(n for n, a in parts if not np.all(np.isfinite(a[i])))
+    return i, f"the {what} became non-finite at t = {res.t[i]:.6g} s"

@@ -1,14 +1,19 @@
 """Input parsing of :func:`flexarm_ocp.simulation.driver.simulate`: initial state, torque
 samples and their hold, prescribed joint motion (callable, casadi.Function or spline samples),
-with one-line errors (:mod:`flexarm_ocp.core.validation`); Python callables inside CasADi graphs;
-the blow-up check of simulated states."""
+with one-line errors (:mod:`flexarm_ocp.core.validation`); the blow-up check of simulated
+states.  The callbacks inside the integrators' graphs are in :mod:`.callables`."""
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
 from ..core.errors import ModelInputError
-from ..core.validation import not_allowed, one_line
+from ..core.validation import not_allowed, one_line, show
+from .callables import InGraph, python_input
+
+#: largest |joint angle| of an initial state (rad): beyond, a double cannot resolve the angle
+#: to better than 1e-10 rad (about 160,000 turns)
+MAX_ANGLE = 1e6
 
 
 def initial_state(model, x0, angles0=None):
@@ -31,7 +36,8 @@ def initial_state(model, x0, angles0=None):
     Raises
     ------
     ModelInputError
-        If ``x0`` is not numbers, not finite, or of another length.
+        If ``x0`` is not numbers, not finite, of another length, or has a joint angle beyond
+        :data:`MAX_ANGLE`.
     """
     if x0 is None:
         return model.static_equilibrium(angles0).x.copy()
@@ -41,6 +47,12 @@ def initial_state(model, x0, angles0=None):
         raise not_allowed("x0", x0, "must be numbers") from None
     if not np.all(np.isfinite(v)):
         raise ModelInputError("x0 contains NaN or infinite values")
+    angles = v if v.size == model.n_joints else v[model.joint_indices] if v.size in (
+        model.nq, model.nx) else np.zeros(0)
+    if np.any(np.abs(angles) > MAX_ANGLE):
+        raise not_allowed("x0: joint angle", float(angles[np.argmax(np.abs(angles))]),
+                          f"joint angles must be within +-{MAX_ANGLE:g} rad (beyond, a double "
+                          "cannot resolve the angle)")
     if v.size == model.n_joints:
         return model.static_equilibrium(v).x.copy()
     if v.size in (model.nq, model.nx):
@@ -67,7 +79,12 @@ def vector_function(fn, n, what):
         Same arguments as ``fn``; raises ModelInputError for another count.
     """
     def wrapped(*args):
-        out = np.atleast_1d(np.asarray(fn(*args), dtype=float)).ravel()
+        value = fn(*args)
+        try:
+            out = np.atleast_1d(np.asarray(value, dtype=float)).ravel()
+        except (TypeError, ValueError):
+            raise ModelInputError(f"{what} returned {show(value)}: must return numbers, one "
+                                  f"per joint ({n})") from None
         out = np.repeat(out, n) if out.size == 1 else out
         if out.size != n:
             raise ModelInputError(f"{what} returned {out.size} values; the model needs {n}")
@@ -160,26 +177,10 @@ def _check_samples(times, values, what):
         raise ModelInputError(f"{what} sample times must be strictly increasing")
 
 
-class _GraphMotion:
-    """A prescribed joint motion as a CasADi Function t → [θ; θ̇; θ̈], evaluated inside the
-    integrator (no Python callback); ``label``, ``error`` and ``bad_t`` as the integrators
-    expect of a callback."""
-
-    label, error, bad_t = "joint_motion function", None, None
-
-    def __init__(self, fn):
-        self.fn = fn
-
-    def __call__(self, t):
-        return self.fn(t)
-
-
-class _SplineMotion(_GraphMotion):
+class _SplineMotion(InGraph):
     """Prescribed joint motion from samples: a C² cubic spline through the angles (CasADi's
     B-spline interpolant), its rates and accelerations by AD; the last pose is held after the
     last sample."""
-
-    label = "joint_motion samples"
 
     def __init__(self, times, angles):
         t = ca.MX.sym("t")
@@ -192,10 +193,10 @@ class _SplineMotion(_GraphMotion):
             d1 = ca.jacobian(th, t)  # zero outside [times[0], times[-1]] (clamped argument)
             cols.append((th, moving * d1, moving * ca.jacobian(d1, t)))
         out = ca.vertcat(*[c[0] for c in cols], *[c[1] for c in cols], *[c[2] for c in cols])
-        super().__init__(ca.Function("joint_motion", [t], [out]))
+        super().__init__(ca.Function("joint_motion", [t], [out]), "joint_motion samples")
 
 
-def motion_input(joint_motion, nu):
+def motion_input(joint_motion, nu, t_final=1.0, warn=True):
     """A prescribed joint motion in any form :func:`~flexarm_ocp.simulation.driver.simulate`
     accepts.
 
@@ -206,14 +207,19 @@ def motion_input(joint_motion, nu):
         accelerations)`` or samples ``(times, angles)``.
     nu : int
         Number of joints.
+    t_final : float, optional
+        End of the run (s): a Python callable is traced and checked over [0, t_final].
+    warn : bool, optional
+        Warn when a Python callable does not trace.
 
     Returns
     -------
     numeric : callable
         t -> flat ndarray [θ; θ̇; θ̈] (3 nu values).
     callback : object
-        The motion for the integrators' graphs: a :class:`PyFunction` for a Python callable,
-        else an in-graph motion with a ``fn`` attribute (casadi.Function of t).
+        The motion for the integrators' graphs: an :class:`~.callables.InGraph` (a
+        casadi.Function, samples or a traced Python callable) or a
+        :class:`~.callables.PyFunction` (a callable that does not trace).
 
     Raises
     ------
@@ -227,7 +233,10 @@ def motion_input(joint_motion, nu):
             return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
                                    for v in joint_motion(t)])
         numeric = vector_function(flat, 3 * nu, "joint_motion(t)")
-        return numeric, PyFunction("joint_motion(t)", numeric, 0, 3 * nu)
+        numeric(0.0)   # a wrong count is refused before any tracing
+        probes = [(f * t_final,) for f in (0.0, 0.13, 0.29, 0.5, 0.71, 0.87, 1.0)]
+        return numeric, python_input(joint_motion, numeric, 0, 3 * nu, "joint_motion(t)",
+                                     probes, stacklevel=5, warn=warn)
     return _motion_samples(joint_motion, nu)
 
 
@@ -240,7 +249,8 @@ def _motion_function(fn, nu):
             f"{3 * nu} values (angles, rates, accelerations of {nu} joint(s))"))
     t = ca.MX.sym("t")
     out = fn.call([t])
-    cb = _GraphMotion(ca.Function("joint_motion", [t], [ca.vertcat(*[ca.vec(o) for o in out])]))
+    cb = InGraph(ca.Function("joint_motion", [t], [ca.vertcat(*[ca.vec(o) for o in out])]),
+                 "joint_motion function")
     return _numeric(cb), cb
 
 
@@ -317,9 +327,13 @@ def merge_breakpoints(grid, extra):
         True at the output times.
     """
     T = grid[-1]
-    extra = np.asarray([e for e in extra if 0 < e < T], float)
-    if extra.size:
-        extra = extra[np.abs(extra[:, None] - grid[None, :]).min(axis=1) > 1e-9 * T]
+    extra = np.asarray(extra, float).ravel()
+    extra = extra[(extra > 0) & (extra < T)]
+    if extra.size:   # the distance to the nearest grid time (grid sorted: O(n log n))
+        i = np.searchsorted(grid, extra)
+        near = np.minimum(np.abs(extra - grid[np.clip(i - 1, 0, grid.size - 1)]),
+                          np.abs(extra - grid[np.clip(i, 0, grid.size - 1)]))
+        extra = extra[near > 1e-9 * T]
     order = np.argsort(np.concatenate([grid, extra]), kind="stable")
     mask = np.concatenate([np.ones(grid.size, bool), np.zeros(extra.size, bool)])[order]
     return np.concatenate([grid, extra])[order], mask
@@ -361,93 +375,8 @@ def blowup_check(model, max_deflection):
         if not np.all(np.isfinite(X[i])):
             return i, f"state became non-finite at t = {times[i]:.6g} s"
         k = int(np.argmax(w[i] - lim))
+        with np.errstate(all="ignore"):
+            tip = float(np.abs(model.tip_samples(X[i:i + 1])[1][0]))
         return i, (f"state blew up at t = {times[i]:.6g} s: nodal deflection {names[k]} = "
-                   f"{w[i, k]:.3g} m exceeds {lim[k]:.3g} m")
+                   f"{w[i, k]:.4g} m exceeds {lim[k]:.4g} m (tip deflection {tip:.4g} m)")
     return check
-
-
-class PyFunction(ca.Callback):
-    """A Python callable (t) or (t, x) -> flat vector inside a CasADi graph.
-
-    Derivatives are forward differences.  After a NaN or an exception every later call returns
-    NaN, so that the integrator stops at once instead of retrying smaller steps; the exception
-    is kept in ``error`` and the time in ``bad_t``.
-
-    Parameters
-    ----------
-    label : str
-        How the callable is called, for messages (e.g. ``"torque(t, x)"``).
-    fn : callable
-        fn(t) or fn(t, x) -> flat vector of ``n_out`` values.
-    n_x : int
-        Length of x; 0 for fn(t).
-    n_out : int
-        Length of the output.
-    """
-
-    def __init__(self, label, fn, n_x, n_out):
-        ca.Callback.__init__(self)
-        self._fn, self._nx, self._nout = fn, n_x, n_out
-        self.function = fn   # called directly by integrators that run in Python (radau5)
-        self.label, self.error, self.bad_t = label, None, None
-        self.construct("user_" + label.split("(")[0], {"enable_fd": True, "fd_method": "forward"})
-
-    # the ca.Callback interface
-    def get_n_in(self):
-        """int: 2 inputs (t, x), or 1 (t)."""
-        return 2 if self._nx else 1
-
-    def get_n_out(self):
-        """int: one output."""
-        return 1
-
-    def get_sparsity_in(self, i):
-        """Sparsity of input ``i``: dense t (i = 0) and x (i = 1).
-
-        Parameters
-        ----------
-        i : int
-            Input index.
-
-        Returns
-        -------
-        casadi.Sparsity
-        """
-        return ca.Sparsity.dense(1 if i == 0 else self._nx, 1)
-
-    def get_sparsity_out(self, i):
-        """Sparsity of the (single, dense) output.
-
-        Parameters
-        ----------
-        i : int
-            Output index (0).
-
-        Returns
-        -------
-        casadi.Sparsity
-        """
-        return ca.Sparsity.dense(self._nout, 1)
-
-    def eval(self, arg):
-        """The callable's value at (t[, x]); NaN from the first failure on.
-
-        Parameters
-        ----------
-        arg : list of casadi.DM
-            [t] or [t, x].
-
-        Returns
-        -------
-        list of casadi.DM
-        """
-        if self.bad_t is None:
-            t = float(arg[0])
-            try:
-                out = self._fn(t, *((np.array(arg[1]).ravel(),) if self._nx else ()))
-                if np.all(np.isfinite(out)):
-                    return [ca.DM(out)]
-            except Exception as exc:
-                self.error = exc
-            self.bad_t = t
-        return [ca.DM.nan(self._nout, 1)]

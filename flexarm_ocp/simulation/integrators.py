@@ -29,10 +29,11 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..core.validation import one_of
+from ..core.errors import ModelInputError
+from ..core.validation import one_line, one_of
 from ..numerics.compiling import compile_function
 from . import radau
-from .inputs import PyFunction
+from .callables import PyFunction, compilable
 from .marching import March
 from .radau5 import AdaptiveRadauMarch
 
@@ -141,14 +142,32 @@ def failure_reason(text):
                       ("CONV_FAIL", "the Newton iteration did not converge"),
                       ("ERR_FAIL", "the error test failed repeatedly (step size too small)"),
                       ("RHSFUNC", "the dynamics gave NaN or Inf"),
-                      ("RES_FAIL", "the dynamics gave NaN or Inf")):
+                      ("RES_FAIL", "the dynamics gave NaN or Inf"),
+                      ("REP_RES_ERR", "the dynamics gave NaN or Inf"),
+                      ("LSETUP_FAIL", "the Newton matrix could not be factorized (the state "
+                                      "diverged or the Jacobian is singular)"),
+                      ("ILL_INPUT", "the state or its rates are beyond floating point range"),
+                      ("Evaluation failed", "the dynamics gave NaN or Inf (the state diverged)")):
         if code in text:
             return msg
     lines = [ln.strip() for ln in text.splitlines() if ln.strip()] or ["unknown error"]
     return lines[-1].split(": ", 1)[-1][:160]
 
 
+#: a weighted rate |h ẋ| / (atol + rtol |x|) beyond which SUNDIALS' error norms overflow (they
+#: square it: IDAS then loops in its initial-condition search, CVODES takes steps of size 0)
+RATE_LIMIT = 1e100
+
+
 # --------------------------------------------------------------------- the integrators
+class _Chunk:
+    """A CasADi integrator over K output intervals and its rate function (s, x, u) -> h ẋ
+    (None: no overflow check)."""
+
+    def __init__(self, integrator, rate, K):
+        self.integrator, self.rate, self.K = integrator, rate, K
+
+
 class CasadiMarch(March):
     """The CasADi integrators (``ca.integrator``): cvodes, adams, idas, rosenbrock and rk4.
 
@@ -187,17 +206,20 @@ class CasadiMarch(March):
                 tau = ca.fmin(ca.fmax(tau, -self.limits), self.limits)
             xdot = ca.vertcat(x[m.nq:], forward_acceleration(m)(ca.vertcat(x, tau)))
         ode = u[0] * xdot
-        if self.compiled and not isinstance(callback, PyFunction):
+        if self.compiled and compilable(callback):
             ode = self._compiled_ode(kind, s, x, u, ode)
         plugin, opts = METHODS[self.method]
         opts = dict(opts, show_eval_warnings=False)
+        rate = None
         if plugin in ("cvodes", "idas"):
             opts.update(reltol=self.rtol, abstol=self.atol, max_num_steps=MAX_STEPS,
                         disable_internal_warnings=True, linear_solver="csparse")  # sparse LU
+            rate = ca.Function(f"rate_{kind}", [s, x, u], [ode])
         else:
             opts["step_size"] = 1.0 / self.sub
-        return ca.integrator(f"sim_{kind}_{K}", plugin, {"t": s, "x": x, "u": u, "ode": ode},
-                             0.0, [float(k) for k in range(1, K + 1)], opts)
+        return _Chunk(ca.integrator(f"sim_{kind}_{K}", plugin,
+                                    {"t": s, "x": x, "u": u, "ode": ode}, 0.0,
+                                    [float(k) for k in range(1, K + 1)], opts), rate, K)
 
     def _compiled_ode(self, kind, s, x, u, ode):
         """The right-hand side as compiled C (cached per model for prescribed torques)."""
@@ -211,17 +233,45 @@ class CasadiMarch(March):
         return fn(s, x, u)
 
     def _run(self, F, x0, U, kind, callback):
-        try:
-            X = np.array(F(x0=x0, u=U)["xf"]).T
-        except RuntimeError as exc:
+        why = None if F.rate is None else self._diverging(F.rate, x0, U)
+        if why is None:
+            try:
+                X = np.array(F.integrator(x0=x0, u=U)["xf"]).T
+            except RuntimeError as exc:
+                self._count(F)   # the steps of the failed call were taken too
+                why = failure_reason(str(exc))
+        if why is not None:   # the user's callable first: its exception, or its NaN
             if callback is not None and callback.error is not None:
                 raise callback.error
             if callback is not None and callback.bad_t is not None:
                 return None, f"{callback.label} returned NaN or Inf at t = {callback.bad_t:.6g} s"
-            return None, failure_reason(str(exc))
-        st = F.stats()
-        self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
+            return None, why
+        st = self._count(F)
+        if "tcur" in st and not st["tcur"] >= F.K * (1 - 1e-9):   # SUNDIALS did not advance
+            return None, "the integrator could not advance (the rates are beyond its range)"
         return X, None
+
+    def _count(self, F):
+        """Add the steps of the last call to :attr:`steps`; its stats."""
+        try:
+            st = F.integrator.stats()
+        except RuntimeError:
+            return {}
+        self.steps += int(st.get("nsteps", st.get("n_steps", st.get("n_call_step", 0))))
+        return st
+
+    def _diverging(self, rate, x0, U):
+        """Why SUNDIALS cannot start the chunk: rates whose weighted norm overflows."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = np.abs(np.array(rate(0.0, x0, U[:, 0])).ravel())
+            w = r / (self.atol + self.rtol * np.abs(x0))
+        if not np.all(np.isfinite(r)):
+            return "the dynamics gave NaN or Inf"
+        if np.max(w, initial=0.0) > RATE_LIMIT:
+            return (f"the state diverges at once: its rates of change reach "
+                    f"{np.max(r) / max(U[0, 0], 1e-300):.3g} per second, beyond what the "
+                    "integrator can represent")
+        return None
 
 
 class RadauMarch(March):
@@ -232,10 +282,29 @@ class RadauMarch(March):
     """
 
     check_allowed = staticmethod(radau.check_allowed)
+    #: most steps per output interval: they are unrolled into one graph
+    max_substeps = 1000
+    #: most steps per call: CasADi notices Ctrl-C only between calls of the march graph
+    #: (measured 0.3 ms a step at 8 elements, exact stiffening, not compiled)
+    steps_per_call = 1000
 
     def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
         super().__init__(model, method, rtol, atol, sub, limits, compiled)
         self._pieces = {}  # step and factorization functions of this run (kinds but 'input')
+
+    def chunk(self, n):
+        """Intervals per call: a sixteenth of the run, at most :attr:`steps_per_call` steps.
+
+        Parameters
+        ----------
+        n : int
+            Intervals of the run.
+
+        Returns
+        -------
+        int
+        """
+        return max(1, min(super().chunk(n), self.steps_per_call // self.sub))
 
     @staticmethod
     def fixed_step(method):
@@ -254,6 +323,12 @@ class RadauMarch(March):
 
     def _build(self, kind, K, callback, groups=1):
         """The march (its pieces cached per model for prescribed torques, per run else)."""
+        if isinstance(callback, PyFunction):
+            raise ModelInputError(one_line(
+                f"method = 'radau' cannot evaluate {callback.label} (Python): it does not "
+                "trace into CasADi (see the warning); give joint motion as samples, a "
+                "casadi.Function or a function of numpy/casadi operations; or use an "
+                "adaptive method"))
         cache = self.model.cache("simulation") if kind == "input" else self._pieces
         return radau.simulate_march(self.model, kind, K, self.sub, self.limits, callback,
                                     self.compiled, cache, groups)
@@ -264,10 +339,14 @@ class RadauMarch(March):
                 F = self._build(kind, 1, callback, 2 ** k)
             out = F(x0=x0, u=U)
             worst = float(np.max(np.nan_to_num(np.array(out["newton"]), nan=np.inf)))
+            X = np.array(out["xf"]).T
+            if not np.all(np.isfinite(X)):   # the increments' test passes NaN stage velocities
+                worst = np.inf
             self.steps += self.sub * 2 ** k * int(np.count_nonzero(U[0] > 0))
             if worst <= radau.NEWTON_LIMIT:  # read here: tests may lower it
-                return np.array(out["xf"]).T, None
-        return None, ("the dynamics gave NaN or Inf" if not np.isfinite(worst) else
+                return X, None
+        return None, ("the Newton iteration diverged (NaN or Inf), also with 64 times smaller "
+                      "steps" if not np.isfinite(worst) else
                       f"the Newton iteration did not converge (relative increment {worst:.1e} "
                       f"> {radau.NEWTON_LIMIT:g}, also with 64 times smaller steps)")
 

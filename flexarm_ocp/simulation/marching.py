@@ -15,12 +15,15 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from ..core.interrupt import check as check_interrupt
-from .inputs import PyFunction
+from .console import captured, first_line
+from .callables import compilable
 
 
 def chunk_length(n):
-    """Intervals per integrator call: a sixteenth of the run, so that a blow-up is caught early
-    and a failure is replayed over a short span only.
+    """Intervals per integrator call: a sixteenth of the run, so that a blow-up is caught early,
+    a failure is replayed over a short span only and progress is reported 16 times.  (Not
+    bounded in wall time: where a chunk ends changes the result at the tolerance, and the
+    result should not depend on the machine; Ctrl-C is noticed inside CasADi's calls.)
 
     Parameters
     ----------
@@ -80,7 +83,14 @@ def march_chunks(integrator, kind, K, t, x0, tau0, slope, check, callback=None, 
         U[2:2 + nu, :n], U[2 + nu:, :n] = tau0[k:k + n].T, slope[k:k + n].T
         X, why = integrator.run(F, rows[-1], U, kind, callback)
         check_interrupt()   # a Ctrl-C that CasADi turned into a failed call
-        if X is None:
+        if X is not None and why is not None:   # the integrator kept the intervals before
+            i = min(len(X), n - 1)              # the failing step: replay from there on
+            last = X[i - 1] if i else rows[-1]
+            R, failure = _replay(integrator, kind, callback, U[:, i:n], t[k + i:k + n + 1], last)
+            X = np.vstack([X[:i], R]) if i else R
+        elif X is None and K == 1:   # nothing to replay: the interval is known
+            X, failure = np.zeros((0, rows[-1].size)), _between(t[k], t[k + 1], why)
+        elif X is None:
             X, failure = _replay(integrator, kind, callback, U[:, :n], t[k:k + n + 1], rows[-1])
         X = X[:n]
         bad = check(embed(X) if embed else X, t[k + 1:k + 1 + X.shape[0]])
@@ -99,11 +109,16 @@ def _replay(integrator, kind, callback, U, t, x0):
         Ui = U[:, i:i + 1].copy()
         Ui[1] = t[i]  # the one-interval integrator starts at s = 0
         Xi, why = integrator.run(F1, X[-1] if X else x0, Ui, kind, callback)
-        if Xi is None:
-            return (np.array(X).reshape(-1, x0.size),
-                    f"integrator failed between t = {t[i]:.6g} s and t = {t[i + 1]:.6g} s: {why}")
+        check_interrupt()
+        if Xi is None or why is not None:
+            return np.array(X).reshape(-1, x0.size), _between(t[i], t[i + 1], why)
         X.append(Xi[0])
     return np.array(X).reshape(-1, x0.size), None
+
+
+def _between(a, b, why):
+    """The failure message of the interval [a, b]."""
+    return f"integrator failed between t = {a:.6g} s and t = {b:.6g} s: {why}"
 
 
 class March(ABC):
@@ -137,6 +152,13 @@ class March(ABC):
 
     #: march functions kept in the model's cache (None: no bound)
     cache_bound = None
+    #: most fixed steps per output interval (None: no bound)
+    max_substeps = None
+    #: capture what the integrator prints (CasADi's solvers; :mod:`.console`)
+    captures_output = True
+    #: a Python callable is called back from CasADi (slow: worth a warning when it does not
+    #: trace); False for the integrators that run in Python and call it directly
+    slow_callbacks = True
 
     def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
         self.model, self.method, self.rtol, self.atol, self.sub = model, method, rtol, atol, sub
@@ -174,6 +196,20 @@ class March(ABC):
         ModelInputError
             If the inputs cannot be run.
         """
+
+    def chunk(self, n):
+        """Intervals per integrator call for a run of n intervals (:func:`chunk_length`).
+
+        Parameters
+        ----------
+        n : int
+            Intervals of the run.
+
+        Returns
+        -------
+        int
+        """
+        return chunk_length(n)
 
     def build(self, kind, K, callback=None):
         """The march function over K output intervals (cached per model for kind 'input').
@@ -226,7 +262,8 @@ class March(ABC):
         Returns
         -------
         X : ndarray (K, n) or None
-            States at the intervals' ends; None on failure.
+            States at the intervals' ends; on failure None, or the states of the intervals
+            completed before the failing step (the march replays the rest one by one).
         reason : str or None
             Why it failed.
 
@@ -239,8 +276,15 @@ class March(ABC):
             callback.bad_t = None
         # compiled code runs whenever it was asked for and no Python callable is inside (also
         # when the compiled integrator comes from the model's cache, built by an earlier run)
-        self.compiled_used |= self.compiled and not isinstance(callback, PyFunction)
-        return self._run(F, x0, U, kind, callback)
+        self.compiled_used |= self.compiled and compilable(callback)
+        if not self.captures_output:
+            return self._run(F, x0, U, kind, callback)
+        with captured() as out:   # CasADi's diagnostics: folded into the reason on failure
+            X, why = self._run(F, x0, U, kind, callback)
+        said = first_line(out.getvalue())
+        if why is not None and said and said not in why:
+            why = f"{why} ({said})"
+        return X, why
 
     @abstractmethod
     def _build(self, kind, K, callback):

@@ -335,12 +335,12 @@ def check_allowed(model, torque, controller, control_period, joint_motion):
     Raises
     ------
     ModelInputError
-        For a Python torque, continuous controller or joint motion, or too many coordinates.
+        For a Python torque or continuous controller, or too many coordinates (a Python
+        joint motion that does not trace is refused when the march is built).
     """
     py = ("torque(t, x)" if callable(torque) else
           "a continuous controller" if controller is not None and control_period is None else
-          "joint_motion(t)" if callable(joint_motion) and not isinstance(joint_motion,
-                                                                         ca.Function) else None)
+          None)   # a Python joint_motion(t) may trace into the graph (refused later if not)
     if py:
         raise ModelInputError(one_line(
             f"method = 'radau' cannot evaluate {py} (Python): give torques as a constant or "

@@ -22,7 +22,7 @@ import numpy as np
 from ..numerics.compiling import compile_function
 from ..numerics.fastcall import FastFunction
 from .adaptive_radau import Equations, Radau5, StepFailure
-from .inputs import PyFunction
+from .callables import PyFunction
 from .marching import March
 
 
@@ -108,6 +108,10 @@ class AdaptiveRadauMarch(March):
         factorizations).
     """
 
+    #: a Python integrator: nothing of CasADi's to capture, the user's prints show, and a
+    #: Python callable is called directly (about as fast as a traced one)
+    captures_output, slow_callbacks = False, False
+
     def __init__(self, model, method, rtol, atol, sub, limits=None, compiled=False):
         super().__init__(model, method, rtol, atol, sub, limits, compiled)
         self.integrator, self._inputs, self._motions = None, None, {}
@@ -128,7 +132,12 @@ class AdaptiveRadauMarch(March):
             1.0, abs(ig.t)) and np.array_equal(np.r_[ig.q, ig.v], last))
         if not go_on:
             ig = self.integrator = Radau5(n, self.rtol, self.atol)
-        steps0, j = ig.steps, 0
+        with np.errstate(all="ignore"):   # NaN and overflow are checked for explicitly
+            return self._segments(ig, F, U, kind, callback, starts, X, last, go_on)
+
+    def _segments(self, ig, F, U, kind, callback, starts, X, last, go_on):
+        """March the chunk's segments (intervals of equal input) with the integrator ig."""
+        K, n, h, j, steps0 = U.shape[1], F.n, U[0], 0, ig.steps
         try:
             while j < K:
                 if h[j] <= 0:
@@ -149,10 +158,12 @@ class AdaptiveRadauMarch(March):
                 ig.t = starts[j]
                 X[j:m] = ig.advance(starts[m - 1] + h[m - 1], starts[j:m] + h[j:m])
                 last, j = X[m - 1], m
-        except StepFailure as exc:
+        except StepFailure as exc:   # the intervals before the failing one are kept
             self.steps += ig.steps - steps0
             self.integrator = None
-            return None, str(exc)
+            done = getattr(exc, "done", X[:0])
+            X[j:j + len(done)] = done
+            return X[:j + len(done)], str(exc)
         self.steps += ig.steps - steps0
         return X, None
 

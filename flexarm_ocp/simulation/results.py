@@ -56,6 +56,9 @@ class SimulationResult:
     model : FlexibleArmModel or None, optional
     stats : dict, optional
         Method, tolerances and build time (None: empty).
+    t_requested : float, optional
+        The final time asked for (s); ``t[-1]`` is the time reached (earlier when the run
+        failed).  None: ``t[-1]``.
     """
 
     t: np.ndarray
@@ -73,12 +76,12 @@ class SimulationResult:
     steps: int = 0
     model: Optional[FlexibleArmModel] = None
     stats: Optional[dict] = None
+    t_requested: Optional[float] = None
 
     def __post_init__(self):
         self.t = np.asarray(self.t, float).ravel()
         n = self.t.size
-        self.x = np.asarray(self.x, float).reshape(n, -1)
-        self.tau = np.asarray(self.tau, float).reshape(n, -1)
+        self.x, self.tau = _rows(self.x, n), _rows(self.tau, n)
         self.tip_position = np.asarray(self.tip_position, float).reshape(n, 2)
         self.tip_deflection = np.asarray(self.tip_deflection, float).reshape(n)
         self.energies = np.asarray(self.energies, float).reshape(n, 3)
@@ -87,6 +90,8 @@ class SimulationResult:
         self.success, self.message = bool(self.success), str(self.message)
         self.wall_time, self.steps = float(self.wall_time), int(self.steps)
         self.stats = dict(self.stats or {})
+        if self.t_requested is not None:
+            self.t_requested = float(self.t_requested)
 
     @classmethod
     def from_model(cls, model, t, x, tau, **meta):
@@ -103,7 +108,7 @@ class SimulationResult:
         tau : array_like (N, n_joints)
             Joint torques (N m).
         **meta
-            ``success``, ``message``, ``wall_time``, ``steps``, ``stats``.
+            ``success``, ``message``, ``wall_time``, ``steps``, ``stats``, ``t_requested``.
 
         Returns
         -------
@@ -220,10 +225,13 @@ class SimulationResult:
         Returns
         -------
         dict
-            t_final, steps, wall_time_s, max_tip_deflection_m, energy_drift, success and
-            message (the keys of the CLI's JSON report).
+            t_final (asked for), t_reached (the last sample; earlier than t_final when the run
+            failed), steps, wall_time_s, max_tip_deflection_m (over the samples kept),
+            energy_drift, success and message (the keys of the CLI's JSON report).
         """
-        return {"t_final": float(self.t[-1]) if self.t.size else 0.0, "steps": self.steps,
+        reached = float(self.t[-1]) if self.t.size else 0.0
+        return {"t_final": reached if self.t_requested is None else self.t_requested,
+                "t_reached": reached, "steps": self.steps,
                 "wall_time_s": self.wall_time, "max_tip_deflection_m": self.max_tip_deflection,
                 "energy_drift": self.energy_drift(), "success": self.success,
                 "message": self.message}
@@ -281,7 +289,7 @@ class SimulationResult:
             The file.
         """
         meta = {"success": self.success, "message": self.message, "wall_time": self.wall_time,
-                "steps": self.steps, "stats": self.stats}
+                "steps": self.steps, "stats": self.stats, "t_requested": self.t_requested}
         with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, t=self.t, x=self.x, tau=self.tau, tip_position=self.tip_position,
                      tip_deflection=self.tip_deflection, energies=self.energies,
@@ -367,3 +375,9 @@ class SimulationResult:
         status = "ok" if self.success else "FAILED"
         end = self.t[-1] if self.t.size else 0.0
         return f"SimulationResult({self.t.size} samples, t = 0..{end:g} s, {status}: {self.message})"
+
+
+def _rows(a, n):
+    """a as n rows (a run that was not started has none, with the columns kept)."""
+    a = np.asarray(a, float)
+    return a.reshape(n, -1) if n else a.reshape(0, a.shape[-1] if a.ndim == 2 else 0)
