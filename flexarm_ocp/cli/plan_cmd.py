@@ -52,7 +52,8 @@ _torque_limits = number_list("--torque-limit", "N m", minimum=0.0, allow_inf=Tru
 
 
 def run(args) -> int:
-    """Plan, report, and write the files (only when the plan converged).
+    """Plan, report, and write the files (only when the plan succeeded: converged and, unless
+    ``--no-verify``, confirmed by its replay; otherwise exit 1 with the reason on stderr).
 
     Parameters
     ----------
@@ -69,22 +70,25 @@ def run(args) -> int:
         if path:
             check_output_path(path, opt)
     arm, model = build_model(args)
-    progress = None
-    if not (args.quiet or args.json):
+    progress = stages = None
+    if not (args.quiet or args.json):   # progress on stderr: stdout keeps the report
         def progress(it, obj, viol):
             print(f"  iter {it:4d}  objective {obj:.6e}  infeasibility {viol:.2e}",
                   file=sys.stderr)
+
+        def stages(message):
+            print(f"  {message}", file=sys.stderr)
     duration = None if args.free_time else (args.duration or 1.0)
     p = plan(model, goal=args.goal, start=args.start, duration=duration,
              free_time=args.free_time, torque_limit=args.torque_limit,
              intervals=args.intervals, degree=args.degree, verify=not args.no_verify,
-             baseline=not args.no_verify, progress=progress)
+             baseline=not args.no_verify, progress=progress, stages=stages)
     if p.success:
         p.to_csv(args.out)
         if args.plot:
             p.plot(args.plot)
     report = p.summary()
-    if args.json:
+    if args.json:   # on failure the command line also prints the message on stderr
         print_json(report)
     elif not p.success:   # a failed computation: its message goes to stderr
         print(f"flexarm plan: {p.message}", file=sys.stderr)

@@ -21,14 +21,16 @@ import warnings
 import numpy as np
 
 from ..core.errors import FlexarmError, FlexarmWarning
+from ..core.interrupt import interruptible
 from ..model.validity import unstiffened_validity_messages
 from .collocation import Settings, Transcription
 from .guess import flexible_guess, flexible_scales
-from .request import DEFAULT_WEIGHTS, PlanInputError, check_holding_torques, validate
+from .request import (DEFAULT_WEIGHTS, PlanInputError, check_duration_range, check_grid_size,
+                      check_holding_torques, nlp_variables, validate)
 from .result import PlanResult
 from .rigid import rigid_baseline, rigid_bound, rigid_minimum_time, rigid_solve
 from .solve import Bounds, solve
-from .systems import flexible_system, planning_model, rigid_system
+from .systems import flexible_system, planning_model, resolved_modes, rigid_system
 
 # rigid_minimum_time and rigid_baseline live in .rigid, DEFAULT_WEIGHTS in .request
 __all__ = ["plan", "rigid_minimum_time", "rigid_baseline", "DEFAULT_WEIGHTS"]
@@ -41,8 +43,8 @@ _NESTED = contextvars.ContextVar("flexarm_plan_nested", default=False)
 def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=None,
          torque_rate_limit=None, angle_limits=None, intervals=100, degree=3, scheme="radau",
          weights=None, warm_start=None, verify=True, baseline=True, progress=None,
-         max_iter=1000, replay_hold=3.0, plan_modes="auto"):
-    """Plan a rest-to-rest motion that leaves the tip still.
+         max_iter=1000, replay_hold=3.0, plan_modes="auto", stages=None):
+    """Plan a rest-to-rest motion that leaves the tip still, and check it by a replay.
 
     Parameters
     ----------
@@ -76,12 +78,13 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         grid, its multipliers warm-start IPOPT).
     verify : bool, optional
         Replay the planned torques on a finer model (twice the elements, the same kind of
-        stiffening as ``model``) and
-        report residual vibration, tracking and final tip errors.
+        stiffening as ``model``), report residual vibration, tracking, final joint and tip
+        errors, and judge the plan by them (see Returns).
     baseline : bool, optional
         Also plan the rigid arm for the same motion and replay it the same way.
     progress : callable, optional
-        ``progress(iteration, objective, violation)`` after each IPOPT iteration.
+        ``progress(iteration, objective, violation)`` after each IPOPT iteration of the
+        flexible solve (an exception it raises stops IPOPT and propagates).
     max_iter : int, optional
         IPOPT iteration limit.
     replay_hold : float, optional
@@ -89,45 +92,100 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     plan_modes : "auto", "all" or int, optional
         Elastic modes kept in the planning dynamics (see
         :func:`flexarm_ocp.planning.systems.planning_model`): by default those the grid resolves.
+    stages : callable, optional
+        ``stages(message)`` at the start of each long step (the flexible solve, the replays,
+        the free-time steps), once the request has passed every check: one line each, for a
+        progress display.
 
     Returns
     -------
     PlanResult
+        ``success`` is True only when IPOPT converged and, with ``verify``, the replay
+        confirms the plan: ``verified`` (see :mod:`flexarm_ocp.planning.verify`, docs/validation.md
+        §V25) — on every joint ``|θ(T) − θ_goal| ≤ ε_θ = min(0.05 rad, 10 % of the largest
+        joint move)``, the tip within ``R ε_θ`` of its static goal position (R: the sum of the
+        link lengths), and a residual vibration at most half the rigid-arm plan's (or below
+        1e-4 R; with ``baseline=False``, at most ``R ε_θ``).  ``converged`` is IPOPT's verdict
+        alone (the meaning ``success`` had before the verification judged), ``outcome`` names
+        the case ("success", "converged" when not verified, "verification_failed",
+        "solver_failed") and ``message`` says, on a failure, what the replay found and what
+        to change.
 
     Raises
     ------
     PlanInputError
         Malformed or provably infeasible requests (e.g. shorter than the rigid-arm minimum
-        time for the torque limits, or a goal outside the joint limits).
+        time for the torque limits, or a goal outside the joint limits), and requests beyond
+        the planner's limits, refused at once (constants of :mod:`flexarm_ocp.planning.request`):
+
+        * ``|goal − start| ≤ MAX_TURNS`` = 10 turns (62.83 rad) per joint;
+        * ``duration`` and ``replay_hold`` ≤ ``MAX_DURATION`` = 600 s (the replay steps 1 ms);
+        * ``duration ≥ sqrt(4.5 |Δθ|)/ω₁`` (``MIN_DURATION_ELASTIC`` = 1 times the elastic
+          time; ω₁ the first clamped frequency): faster moves deflect a link by more than
+          its length; with torque limits the rigid-arm minimum time is the bound;
+        * ``intervals`` 2…5000, ``degree`` 1…9, and at most ``MAX_NLP_VARIABLES`` = 250,000
+          NLP variables (``N (d nx + d nq + nu) + (N + 1) nx + 1``, nx = 2 nq + nu for the
+          planning model's nq coordinates, known once its modes are chosen).
+    KeyboardInterrupt
+        On Ctrl-C, also inside IPOPT or a replay (which CasADi would report as a failure).
     """
     t_start = time.perf_counter()
-    req = validate(model, goal, start, duration, free_time, torque_limit, torque_rate_limit,
-                   angle_limits, intervals, degree, scheme, weights=weights,
-                   replay_hold=replay_hold)
-    _check_warm_start(model, warm_start)
-    check_holding_torques(model, req)
-    T_min = _minimum_time(model, req)
-    pre = None
-    if req.free_time and warm_start is None and T_min is not None:
-        pre = _first_step(model, req, T_min, progress, max_iter, plan_modes)
-        warm_start = pre
-    rigid = _rigid_guess(model, req, T_min)
-    out, pm, to_user, bounds = _solve_flexible(model, req, rigid, T_min, warm_start,
-                                               progress, max_iter, plan_modes)
-    if pre is not None:  # the fixed-duration first step is part of the cost of this plan
-        out.iterations += pre.iterations
-        out.build_time += pre.build_time
-        out.solve_time += pre.solve_time
-    result = PlanResult.build(model, pm, to_user, req, out, T_min, bounds.constrained,
-                              verify=verify, baseline=baseline, total_start=t_start)
-    if result.success:
-        rate = np.max(np.abs(result.x[:, model.nq + model.joint_indices]), initial=0.0)
-        for msg in unstiffened_validity_messages(pm, rate):
-            warnings.warn(msg, FlexarmWarning, stacklevel=2)
-    if not result.success and not req.free_time and T_min is not None \
-            and "Infeasible" in result.status and not _NESTED.get():
-        _suggest_duration(result, model, req, max_iter, plan_modes)
-    return result
+    say = stages if stages is not None else _silent
+    with interruptible():   # Ctrl-C stops IPOPT and the replays too (core/interrupt.py)
+        req = validate(model, goal, start, duration, free_time, torque_limit,
+                       torque_rate_limit, angle_limits, intervals, degree, scheme,
+                       weights=weights, replay_hold=replay_hold)
+        _check_warm_start(model, warm_start)
+        check_holding_torques(model, req)
+        check_grid_size(req, _planned_coordinates(model, plan_modes, req), model.n_joints)
+        T_min = _minimum_time(model, req)   # with torque limits, the first duration bound
+        check_duration_range(model, req)
+        pre = None
+        if req.free_time and warm_start is None and T_min is not None:
+            say(f"fixed-duration first step at 2 x the rigid bound ({2 * T_min:.4g} s)")
+            pre = _first_step(model, req, T_min, progress, max_iter, plan_modes)
+            warm_start = pre
+        rigid = _rigid_guess(model, req, T_min)
+        out, pm, to_user, bounds = _solve_flexible(model, req, rigid, T_min, warm_start,
+                                                   progress, max_iter, plan_modes, say)
+        if pre is not None:  # the fixed-duration first step is part of the cost of this plan
+            out.iterations += pre.iterations
+            out.build_time += pre.build_time
+            out.solve_time += pre.solve_time
+        result = PlanResult.build(model, pm, to_user, req, out, T_min, bounds.constrained,
+                                  verify=verify, baseline=baseline, total_start=t_start,
+                                  stages=say)
+        if result.success:
+            rate = np.max(np.abs(result.x[:, model.nq + model.joint_indices]), initial=0.0)
+            for msg in unstiffened_validity_messages(pm, rate):
+                warnings.warn(msg, FlexarmWarning, stacklevel=2)
+        if not result.converged and not req.free_time and T_min is not None \
+                and "Infeasible" in result.status and not _NESTED.get():
+            say("searching the shortest duration with free time")
+            _suggest_duration(result, model, req, max_iter, plan_modes)
+        return result
+
+
+def _silent(message):
+    """The default stage report: nothing."""
+
+
+def _planned_coordinates(model, plan_modes, req):
+    """The planning model's coordinate count, known before it is built (free time with "auto":
+    the least, one mode per link; the exact count is checked again once it is built)."""
+    if model.modes is not None or plan_modes == "all":
+        return model.nq
+    full = [lm.n_dof for lm in model.links]
+    if plan_modes == "auto":
+        k = [1] * len(full) if req.duration is None else \
+            resolved_modes(model, req.duration / req.intervals)
+    elif isinstance(plan_modes, (int, np.integer)) and not isinstance(plan_modes, bool) \
+            and plan_modes >= 1:
+        k = [min(int(plan_modes), n) for n in full]
+    else:
+        raise PlanInputError(f"plan_modes = {plan_modes!r} is not allowed: use 'auto', 'all' "
+                             "or a mode count >= 1 per link")
+    return model.n_joints + sum(k)
 
 
 def _check_warm_start(model, warm_start):
@@ -144,10 +202,17 @@ def _check_warm_start(model, warm_start):
 
 def _minimum_time(model, req):
     """The rigid-arm minimum time when every joint has a torque limit (else None); a fixed
-    duration below it is refused."""
+    duration below it is refused.  When its solve fails (the holding torques were checked) the
+    plan goes on without the bound (a fixed duration) or is refused (free time needs it)."""
     if not np.all(np.isfinite(req.torque_limit)):
         return None
-    T_min = rigid_bound(model, req)
+    try:
+        T_min = rigid_bound(model, req)
+    except FlexarmError as exc:
+        if req.free_time:
+            raise FlexarmError(f"{exc}; minimum-time planning needs it: give a fixed duration "
+                               "instead, or more intervals") from None
+        return None
     if not req.free_time and req.duration < T_min:
         raise PlanInputError(
             f"duration {req.duration:.4g} s is infeasible: the rigid-arm minimum time for "
@@ -191,7 +256,8 @@ def _rigid_guess(model, req, T_min):
                        "try a longer duration or more intervals")
 
 
-def _solve_flexible(model, req, rigid, T_min, warm_start, progress, max_iter, plan_modes):
+def _solve_flexible(model, req, rigid, T_min, warm_start, progress, max_iter, plan_modes,
+                    say):
     """Transcribe and solve the flexible plan, from the rigid plan (or the warm start).
 
     Parameters
@@ -212,6 +278,8 @@ def _solve_flexible(model, req, rigid, T_min, warm_start, progress, max_iter, pl
         IPOPT iteration limit.
     plan_modes : "auto", "all" or int
         Elastic modes kept in the planning model.
+    say : callable
+        Stage report, ``say(message)``.
 
     Returns
     -------
@@ -224,6 +292,12 @@ def _solve_flexible(model, req, rigid, T_min, warm_start, progress, max_iter, pl
     """
     T_guess = rigid.sol["T"]
     pm, to_user = planning_model(model, plan_modes, T_guess / req.intervals)
+    check_grid_size(req, pm.nq, pm.n_joints)
+    n_var = nlp_variables(req.intervals, req.degree, pm.nq, pm.n_joints)
+    # the first stage line: every refusal (one stderr line on the command line) comes before
+    bound = "" if T_min is None else f" (rigid-arm minimum time {T_min:.4g} s)"
+    say(f"flexible plan: {req.intervals} intervals x degree {req.degree}, {pm.nq} planning "
+        f"coordinates, {n_var:,} NLP variables{bound}")
     eq_s, eq_g = pm.static_equilibrium(req.start), pm.static_equilibrium(req.goal)
     # scales (which also normalise the objective's terms) always come from the rigid plan's
     # quasi-static guess, so that a warm start changes the initial point, not the problem

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..core.errors import FlexarmError
 from ..core.validation import integer, vector
+from ..model.validity import first_clamped_frequency
 
 
 class PlanInputError(FlexarmError, ValueError):
@@ -19,6 +20,22 @@ DEFAULT_WEIGHTS = {"time": 1.0, "effort": 1.0, "rate": 1e-4, "tip": 0.0, "elasti
 # free time: the elastic regularisation stays tiny: at 1e-3 it bought less modal motion with
 # time (seed arm, 4 elements: 1.153 T_min instead of 1.097 T_min, while 1.1 T_min is feasible)
 FREE_TIME_WEIGHTS = {**DEFAULT_WEIGHTS, "effort": 1e-3, "rate": 1e-6, "elastic": 1e-5}
+
+# Limits of a request, refused at once with the number and the reason (see plan's docstring).
+#: largest move of one joint, |goal − start| (turns): the collocation grid must resolve the
+#: motion (under gravity the holding torque changes sign twice a turn)
+MAX_TURNS = 10
+#: longest duration (s), also the longest replay hold: the verification replays T + hold at
+#: 1 ms steps (600 s are 6e5 steps per replay)
+MAX_DURATION = 600.0
+#: shortest duration as a multiple of the elastic time sqrt(4.5 |Δθ|)/ω₁ (ω₁ the first clamped
+#: frequency): below it a uniform cantilever under the least peak acceleration of any
+#: rest-to-rest move, 4 |Δθ|/T² (bang-bang), deflects quasi-statically by more than its length
+#: (tip δ = 11 m α L⁵/(120 EI), so δ/L = 1.13 α/ω₁² ≥ 4.5 |Δθ|/(ω₁ T)²)
+MIN_DURATION_ELASTIC = 1.0
+#: largest collocation NLP, in decision variables (N (d nx + d nq + nu) + (N + 1) nx + 1);
+#: IPOPT took 9–20 kB of memory per variable on the seed arm with every mode (2.5–5 GB here)
+MAX_NLP_VARIABLES = 250_000
 
 
 def default_weights(free_time):
@@ -131,6 +148,7 @@ def validate(model, goal, start, duration, free_time, torque_limit, torque_rate_
         raise PlanInputError(f"scheme = {scheme!r} is not allowed: use 'radau' or 'legendre'")
     if np.allclose(goal_v, start_v):
         raise PlanInputError("goal equals start: nothing to plan")
+    _check_move(goal_v, start_v)
     replay_hold = _replay_hold(replay_hold)
     return Request(start=start_v, goal=goal_v, duration=duration, free_time=bool(free_time),
                    torque_limit=lim, torque_rate_limit=rate, angle_lower=lo, angle_upper=hi,
@@ -150,7 +168,92 @@ def _duration(duration, free_time):
             raise PlanInputError(f"duration = {duration!r} is not allowed: must be a finite "
                                  "number of seconds > 0")
         duration = float(duration)
+        if duration > MAX_DURATION:
+            raise PlanInputError(f"duration = {duration:.4g} s is not allowed: at most "
+                                 f"{MAX_DURATION:g} s (the verification replays the plan at "
+                                 "1 ms steps)")
     return duration
+
+
+def _check_move(goal, start):
+    """Refuse a joint move of more than :data:`MAX_TURNS` turns."""
+    move = np.abs(goal - start)
+    i = int(np.argmax(move))
+    if move[i] > MAX_TURNS * 2 * math.pi:
+        raise PlanInputError(
+            f"goal − start of joint {i + 1} = {move[i]:.4g} rad ({move[i] / (2 * math.pi):.3g} "
+            f"turns) is not allowed: at most {MAX_TURNS} turns ({MAX_TURNS * 2 * math.pi:.4g} "
+            "rad), which the collocation grid can resolve; plan the move in parts")
+
+
+def nlp_variables(intervals, degree, nq, nu):
+    """Decision variables of the collocation NLP (:class:`.collocation.Transcription`).
+
+    Parameters
+    ----------
+    intervals, degree : int
+        Collocation grid.
+    nq, nu : int
+        Coordinates and inputs of the planned model (the torque is a state: nx = 2 nq + nu).
+
+    Returns
+    -------
+    int
+    """
+    nx = 2 * nq + nu
+    return intervals * (degree * nx + degree * nq + nu) + (intervals + 1) * nx + 1
+
+
+def check_grid_size(req, nq, nu):
+    """Refuse a collocation grid whose NLP exceeds :data:`MAX_NLP_VARIABLES`.
+
+    Parameters
+    ----------
+    req : Request
+        The validated request (its grid).
+    nq, nu : int
+        Coordinates and inputs of the planning model.
+
+    Raises
+    ------
+    PlanInputError
+        With the count, the limit and what to reduce.
+    """
+    n = nlp_variables(req.intervals, req.degree, nq, nu)
+    if n > MAX_NLP_VARIABLES:
+        raise PlanInputError(
+            f"the collocation grid ({req.intervals} intervals × degree {req.degree} × {nq} "
+            f"coordinates) has {n:,} NLP variables, above the limit {MAX_NLP_VARIABLES:,}: use "
+            "fewer intervals, a lower degree, or fewer modes (plan_modes; CLI --modes)")
+
+
+def check_duration_range(model, req):
+    """Refuse a duration below the elastic bound :data:`MIN_DURATION_ELASTIC` (see there).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The user's arm.
+    req : Request
+        The validated request.
+
+    Raises
+    ------
+    PlanInputError
+        With the bound and the reason.
+    """
+    if req.duration is None:
+        return
+    w1 = first_clamped_frequency(model)
+    if not np.isfinite(w1) or w1 <= 0:
+        return
+    move = float(np.max(np.abs(req.goal - req.start)))
+    T_el = MIN_DURATION_ELASTIC * math.sqrt(4.5 * move) / w1
+    if req.duration < T_el:
+        raise PlanInputError(
+            f"duration = {req.duration:.4g} s is not allowed: at least {T_el:.3g} s for this "
+            f"move, since a faster one deflects the links by more than their length "
+            f"(first clamped frequency {w1:.3g} rad/s); ask for more time")
 
 
 def _torque_limits(model, torque_limit, torque_rate_limit, free_time):
@@ -199,9 +302,9 @@ def _angle_limits(angle_limits, n, goal, start):
 def _replay_hold(replay_hold):
     """Seconds of replay after the motion, as float."""
     if isinstance(replay_hold, bool) or not isinstance(replay_hold, (int, float)) \
-            or not np.isfinite(replay_hold) or replay_hold <= 0:
-        raise PlanInputError(f"replay_hold = {replay_hold!r} is not allowed: must be a finite "
-                             "number of seconds > 0")
+            or not np.isfinite(replay_hold) or replay_hold <= 0 or replay_hold > MAX_DURATION:
+        raise PlanInputError(f"replay_hold = {replay_hold!r} is not allowed: must be a number "
+                             f"of seconds > 0 and at most {MAX_DURATION:g}")
     return float(replay_hold)
 
 

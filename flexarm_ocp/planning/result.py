@@ -15,7 +15,7 @@ from .plots import plot_plan
 from .request import Request
 from .rigid import rigid_baseline
 from .solve import Outcome
-from .verify import Replay, fine_model, replay
+from .verify import Replay, assess, fine_model, replay
 
 
 def _lagrange_weights(c, tau):
@@ -41,11 +41,25 @@ class PlanResult:
     Attributes
     ----------
     success : bool
-        IPOPT converged to a point satisfying the constraints.
+        The plan can be used: IPOPT converged and the replay on the verification model
+        confirms it (``verified``), or IPOPT converged and no verification was asked for
+        (``verified`` None).
     status : str
         IPOPT's return status.
     message : str
-        One line: what happened, and on failure the likely cause.
+        One line: what happened, and on failure the likely cause and what to change.
+    converged : bool
+        IPOPT converged to a point satisfying the constraints (of the planning model).
+    verified : bool or None
+        The replay confirms the plan within the tolerances of :mod:`.verify` (None: not
+        replayed, ``verify=False`` or no convergence).
+    verification_message : str
+        The replay's figures against those tolerances ("" when not replayed).
+    verification_tolerances : dict
+        ``joint_rad``, ``tip_m``, ``vibration_m`` of the verdict (empty when not replayed).
+    outcome : str
+        "success" (converged and verified), "converged" (not replayed),
+        "verification_failed" or "solver_failed"; the ``status`` of ``flexarm plan --json``.
     iterations : int
     build_time, solve_time : float
         Seconds to build the NLP (including the IPOPT set-up) and to solve it.
@@ -98,6 +112,11 @@ class PlanResult:
     success: bool = False
     status: str = ""
     message: str = ""
+    converged: bool = False
+    verified: bool | None = None
+    verification_message: str = ""
+    verification_tolerances: dict = field(default_factory=dict)
+    outcome: str = ""
     iterations: int = 0
     build_time: float = 0.0
     solve_time: float = 0.0
@@ -135,7 +154,7 @@ class PlanResult:
     # ------------------------------------------------------------------ build
     @classmethod
     def build(cls, model, pm, to_user, req, out, T_min, constrained, verify, baseline,
-              total_start):
+              total_start, stages=None):
         """Assemble the result of a solve (see :func:`flexarm_ocp.planning.plan`).
 
         Parameters
@@ -158,6 +177,8 @@ class PlanResult:
             Replay the plan (and the rigid arm's plan) on the verification model.
         total_start : float
             ``time.perf_counter()`` at the start of the planning call.
+        stages : callable, optional
+            Stage report, ``stages(message)``, called before each replay.
 
         Returns
         -------
@@ -171,7 +192,8 @@ class PlanResult:
         X_all = np.vstack([sol["X"], sol["Xc"].reshape(-1, sol["X"].shape[1])])
         t_all, idx = np.unique(np.round(t_all, 12), return_index=True)
         X_all = X_all[idx]
-        self = cls(success=bool(out.success), status=out.status, iterations=out.iterations,
+        self = cls(success=bool(out.success), converged=bool(out.success), status=out.status,
+                   iterations=out.iterations,
                    build_time=out.build_time, solve_time=out.solve_time,
                    objective=out.objective, max_violation=out.max_violation, duration=T,
                    t=t_all, tau=X_all[:, 2 * nq:], t_knots=tb, tau_knots=sol["X"][:, 2 * nq:],
@@ -186,8 +208,16 @@ class PlanResult:
                             f"peak torque {np.max(np.abs(self.tau)):.4g} N m")
         else:
             self.message = cls._failure_message(out, req, T_min)
-        if verify and self.success:
-            self._verify(baseline)
+        self.outcome = "converged" if self.converged else "solver_failed"
+        if verify and self.converged:
+            self._verify(baseline, stages or (lambda message: None))
+            self.success = bool(self.verified)
+            self.outcome = "success" if self.verified else "verification_failed"
+            if self.verified:
+                self.message += "; verified by the replay"
+            else:
+                self.message = (f"the plan converged in {self.iterations} iterations on the "
+                                f"planning model, but {self.verification_message}")
         self.total_time = time.perf_counter() - total_start
         return self
 
@@ -286,24 +316,31 @@ class PlanResult:
         return x[0, self.model.joint_indices]
 
     # ----------------------------------------------------------- verification
-    def _verify(self, baseline):
+    def _verify(self, baseline, say):
         req = self.request
         fine, note = fine_model(self.model, req.start)
         self.verification_model, self.verification_note = fine, note
         hold = self.replay_hold
+        elements = "+".join(str(n) for n in fine.arm.n_elements)
+        say(f"replaying the plan on {elements} elements ({self.duration + hold:.3g} s)")
         self.replay = replay(fine, self.t_knots, self.tau_knots, req.start, req.goal,
                              self.angles_at, hold=hold)
         self.residual_vibration = self.replay.residual_vibration
         self.tracking_error = self.replay.tracking_error
         self.final_tip_error = self.replay.final_tip_error
         if baseline:
+            say("rigid-arm plan of the same move (the baseline)")
             rb = rigid_baseline(self._pm, req, self.duration, self.weights)
             self.rigid_plan = rb
             if rb is not None:
+                say("replaying the rigid-arm plan")
                 tb = rb["t_knots"]
                 self.rigid_replay = replay(fine, tb, rb["tau_knots"], req.start, req.goal,
                                            rb["angles_at"], hold=hold)
                 self.rigid_residual_vibration = self.rigid_replay.residual_vibration
+        verdict = assess(self.model, self.replay, self.rigid_replay, req.start, req.goal)
+        self.verified, self.verification_message = verdict.verified, verdict.message
+        self.verification_tolerances = verdict.tolerances
 
     @property
     def vibration_ratio(self):
@@ -319,12 +356,19 @@ class PlanResult:
         Returns
         -------
         dict
-            Status, iterations, times, duration, peak torque, verification figures (None
-            where not computed or not finite), objective, message and the verification note.
+            ``status`` (the :attr:`outcome`), ``success``, ``solver_status`` (IPOPT's),
+            ``converged``, ``verified``, ``verification_message``, iterations, times,
+            duration, peak torque, verification figures (None where not computed or not
+            finite), objective, message and the verification note.
         """
         def f(v):
             return None if v is None or not np.isfinite(v) else float(v)
-        return {"status": self.status, "success": self.success,
+        return {"status": self.outcome, "success": self.success,
+                "solver_status": self.status, "converged": self.converged,
+                "verified": self.verified,
+                "verification_message": self.verification_message or None,
+                "final_joint_error_rad": f(None if self.replay is None
+                                           else self.replay.final_joint_error),
                 "iterations": self.iterations, "build_time_s": f(self.build_time),
                 "solve_time_s": f(self.solve_time), "duration_s": f(self.duration),
                 "max_torque_nm": f(np.max(np.abs(self.tau))),
@@ -406,4 +450,5 @@ class PlanResult:
         return plot_plan(self, path)
 
     def __repr__(self):
-        return f"PlanResult(success={self.success}, status={self.status!r}, T={self.duration:.4g})"
+        return (f"PlanResult(success={self.success}, outcome={self.outcome!r}, "
+                f"status={self.status!r}, T={self.duration:.4g})")

@@ -175,8 +175,9 @@ def rigid_bound(model, req):
     out = rigid_solve(rs, req, None, True, None, torque_state=False, min_time=True,
                       T_guess=max(T0, 1e-3))
     if not out.success:
-        raise FlexarmError(f"could not compute the rigid-arm minimum time ({out.status}); "
-                           "the holding torque may exceed the torque limits")
+        raise FlexarmError(f"could not compute the rigid-arm minimum time (IPOPT returned "
+                           f"{out.status} after {out.iterations} iterations); check that the "
+                           "torque limits exceed the holding torques, or use more intervals")
     return out.sol["T"]
 
 

@@ -7,17 +7,26 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from ..core.interrupt import check as check_interrupt
+from ..core.interrupt import requested as interrupt_requested
 from .collocation import Transcription
 
 
 class _Progress(ca.Callback):
-    """IPOPT iteration callback: reports (iteration, objective, constraint violation)."""
+    """IPOPT iteration callback: reports (iteration, objective, constraint violation).
+
+    CasADi catches whatever the callback raises, so an exception of the user's ``report`` (or
+    a Ctrl-C while it runs) is kept in ``error`` and the callback returns 1, which stops
+    IPOPT; :func:`solve` raises it again after the solve.  A Ctrl-C recorded by
+    :func:`~flexarm_ocp.core.interrupt.interruptible` stops IPOPT the same way.
+    """
 
     def __init__(self, nx, ng, lbg, ubg, report):
         ca.Callback.__init__(self)
         self.nx, self.ng, self.report = nx, ng, report
         self.lbg, self.ubg = np.asarray(lbg), np.asarray(ubg)
         self.iteration = 0
+        self.error = None
         self.construct("plan_progress", {})
 
     def get_n_in(self):
@@ -43,9 +52,15 @@ class _Progress(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        g = np.array(arg[2]).ravel()
-        viol = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
-        self.report(self.iteration, float(arg[1]), viol)
+        if self.error is not None or interrupt_requested():
+            return [1]
+        try:
+            g = np.array(arg[2]).ravel()
+            viol = float(np.max(np.maximum(self.lbg - g, g - self.ubg), initial=0.0))
+            self.report(self.iteration, float(arg[1]), viol)
+        except BaseException as exc:   # noqa: B036 - kept and raised again after the solve
+            self.error = exc
+            return [1]
         self.iteration += 1
         return [0]
 
@@ -179,6 +194,11 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
     t1 = time.perf_counter()
     res = solver(**args)
     t2 = time.perf_counter()
+    # a Ctrl-C inside IPOPT ends the solve with an IPOPT status (NonIpopt_Exception_Thrown):
+    # raise it here, before the status can be taken for a failed plan
+    if cb is not None and cb.error is not None:
+        raise cb.error
+    check_interrupt()
     stats = solver.stats()
     w = np.array(res["x"]).ravel()
     g = np.array(res["g"]).ravel()

@@ -12,7 +12,18 @@ instead of being integrated.
 
 Figures: residual vibration = peak |w_tip(t) − w_tip*| over [T, T + hold], with w_tip* the
 static tip deflection at the goal; tracking error = peak |θ(t) − θ_plan(t)| over [0, T];
-final tip error = |tip(T) − tip*| (position, m).
+final joint error = max_i |θ_i(T) − θ_goal,i|; final tip error = |tip(T) − tip*| (position, m).
+
+The verdict (:func:`assess`, docs/validation.md §V25): the plan predicts rest at the goal at T,
+so a replay confirms it when, with ε_θ = min(:data:`JOINT_TOLERANCE`, :data:`JOINT_FRACTION` ×
+the largest joint move) and R the reach (sum of the link lengths),
+
+* the final joint error is at most ε_θ;
+* the final tip error is at most R ε_θ (the tip error of a joint error ε_θ);
+* the residual vibration is at most :data:`VIBRATION_RATIO` × the rigid-arm plan's, replayed the
+  same way (a plan that ignores the flexibility), or below :data:`VIBRATION_FLOOR` × R; with no
+  rigid baseline, at most R ε_θ;
+* the replay ran to its end.
 """
 from __future__ import annotations
 
@@ -22,7 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..core.errors import StiffeningNote
+from ..core.errors import FlexarmWarning, StiffeningNote
+from ..core.interrupt import check as check_interrupt
 from ..model.lagrangian import FlexibleArmModel
 from ..simulation.driver import simulate
 from ..simulation.results import SimulationResult
@@ -57,6 +69,17 @@ class Replay:
     success: bool
     message: str
     hold_trace: tuple | None = None  # (t, tip − static) after T when the joints are locked
+    final_joint_error: float = np.nan
+
+
+#: final joint error allowed (rad), at most :data:`JOINT_FRACTION` of the largest joint move
+JOINT_TOLERANCE = 0.05
+#: final joint error allowed, as a fraction of the largest joint move
+JOINT_FRACTION = 0.1
+#: residual vibration allowed, as a fraction of the rigid-arm plan's
+VIBRATION_RATIO = 0.5
+#: residual vibration always accepted, as a fraction of the reach (0.1 mm on a 1 m arm)
+VIBRATION_FLOOR = 1e-4
 
 
 def fine_model(model, start=None):
@@ -104,9 +127,14 @@ def _simulate(*args, **kw):
     # numerically instead of resolved, the modes that vibrate visibly (ω h < 0.3) are
     # integrated to better than 1e-4 — 15x faster than CVODES at rtol 1e-6 on 16 elements;
     # if the fixed step fails (large, fast elastic motion), CVODES at rtol 1e-6 decides
-    res = simulate(*args, method="rosenbrock", step_size=1e-3, **kw)
-    if not res.success:
-        res = simulate(*args, method="cvodes", rtol=1e-6, atol=1e-9, **kw)
+    with warnings.catch_warnings():
+        # the model-validity warning: the planner gives it once, for the plan
+        warnings.simplefilter("ignore", FlexarmWarning)
+        res = simulate(*args, method="rosenbrock", step_size=1e-3, **kw)
+        check_interrupt()
+        if not res.success:
+            res = simulate(*args, method="cvodes", rtol=1e-6, atol=1e-9, **kw)
+            check_interrupt()
     return res
 
 
@@ -167,11 +195,12 @@ def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_
             else np.inf
     kT = int(np.argmin(np.abs(t - T)))
     final_err = float(np.linalg.norm(sim.tip_position[kT] - pos_eq))
+    joint_err = float(np.max(np.abs(theta[kT] - np.asarray(goal, float))))
     ok = bool(sim.success) and (hold_trace is not None or t[-1] >= T + hold - 1e-6)
     return Replay(simulation=sim, residual_vibration=resid if ok else np.inf,
                   tracking_error=tracking, final_tip_error=final_err,
                   hold_mode="locked joints" if lock else "torque", success=ok,
-                  message=sim.message, hold_trace=hold_trace)
+                  message=sim.message, hold_trace=hold_trace, final_joint_error=joint_err)
 
 
 def _locked_free_vibration(fine, xT, eq_g, hold, dt):
@@ -208,3 +237,92 @@ def _locked_free_vibration(fine, xT, eq_g, hold, dt):
     tip = (np.cos(np.outer(t, w)) * eta + np.sin(np.outer(t, w)) * deta / w) @ cphi
     return t, tip
 
+
+
+@dataclass
+class Verdict:
+    """Whether a replay confirms a plan (:func:`assess`).
+
+    Attributes
+    ----------
+    verified : bool
+        Every check of the module docstring passed.
+    message : str
+        One line: the figures against their tolerances and, on failure, what to change.
+    failed : list of str
+        The checks that failed: "replay", "joints", "tip", "vibration".
+    tolerances : dict
+        ``joint_rad``, ``tip_m``, ``vibration_m`` (the residual vibration allowed).
+    """
+
+    verified: bool
+    message: str
+    failed: list
+    tolerances: dict
+
+
+def _mm(x):
+    return f"{1e3 * x:.3g} mm"
+
+
+def assess(model, rep, rigid_rep, start, goal):
+    """Judge a replay against the tolerances of the module docstring.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model planned on (its reach and kind of stiffening).
+    rep : Replay
+        The plan's replay.
+    rigid_rep : Replay or None
+        The rigid-arm plan's replay (None: no baseline).
+    start, goal : ndarray (n_joints,)
+        Joint angles (rad).
+
+    Returns
+    -------
+    Verdict
+    """
+    move = float(np.max(np.abs(np.asarray(goal, float) - np.asarray(start, float))))
+    reach = float(sum(link.length for link in model.arm.links))
+    eps = min(JOINT_TOLERANCE, JOINT_FRACTION * move)
+    tip_tol = reach * eps
+    rigid = None if rigid_rep is None or not rigid_rep.success else rigid_rep.residual_vibration
+    vib_tol = tip_tol if rigid is None else max(VIBRATION_RATIO * rigid, VIBRATION_FLOOR * reach)
+    tol = {"joint_rad": eps, "tip_m": tip_tol, "vibration_m": vib_tol}
+    vib_ref = "" if rigid is None else f", rigid plan {_mm(rigid)}"
+    figures = [
+        ("joints", rep.final_joint_error <= eps,
+         f"final joint error {rep.final_joint_error:.2g} rad (allowed {eps:.2g})"),
+        ("tip", rep.final_tip_error <= tip_tol,
+         f"tip {rep.final_tip_error:.2g} m from the goal at T (allowed {tip_tol:.2g} m)"),
+        ("vibration", rep.residual_vibration <= vib_tol,
+         f"residual vibration {_mm(rep.residual_vibration)} where the plan predicts rest "
+         f"(allowed {_mm(vib_tol)}{vib_ref})"),
+    ]
+    failed = [] if rep.success else ["replay"]
+    failed += [name for name, ok, _ in figures if not ok]
+    if not failed:
+        return Verdict(True, "verified by the replay: " + "; ".join(f for _, _, f in figures),
+                       [], tol)
+    shown = "; ".join(f for name, _, f in figures if name in failed) if rep.success else \
+        f"the replay stopped early ({rep.message})"
+    return Verdict(False, f"the replay does not confirm the plan: {shown}; "
+                   + _advice(model, failed), failed, tol)
+
+
+def _advice(model, failed):
+    """What to change, for the checks that failed."""
+    off = model.stiffening == "off"
+    drift = bool({"joints", "tip", "replay"} & set(failed))
+    tips = ["the stiffened model (the default; drop --no-stiffening)"] if off else []
+    # a finer grid resolves (and plans) more modes: it fixed both kinds of failure in practice
+    tips.append("more intervals (--intervals)")
+    if drift:
+        tips.append("more elements per link (--elements)")
+    if off or not drift:
+        tips.append("a longer duration")
+    if drift:
+        tips.append("feedback to track the plan (fa.plan_tracker; open-loop torques drift "
+                    "where the motion is unstable)")
+    return "try " + ", ".join(tips[:-1]) + (" or " if len(tips) > 1 else "") + tips[-1]
