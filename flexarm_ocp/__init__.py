@@ -43,6 +43,8 @@ _ORIGINS = {
     "state_map": ".control.tracking",
     "profiles": ".simulation.profiles",
     "shaper": ".shaping.shapers", "Shaper": ".shaping.shapers",
+    "shaped_move": ".shaping.moves", "sensitivity": ".shaping.sensitivity",
+    "plot_sensitivity": ".shaping.sensitivity",
 }
 
 __all__ = [
@@ -55,7 +57,7 @@ __all__ = [
     "SampledLQGController", "step_metrics",
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
     "plan_tracker", "PlanTracker", "state_map", "profiles",
-    "shaper", "Shaper",
+    "shaper", "Shaper", "shaped_move", "sensitivity", "plot_sensitivity",
 ]
 
 

@@ -406,3 +406,32 @@ class Transcription:
             w[lay.U[i]] = U[i] / uscale
         w[lay.T] = T / self.scales.T
         return w
+
+
+def lagrange_weights(c, tau):
+    """Lagrange basis on the points ``c`` evaluated at ``tau``, with its derivatives.
+
+    Parameters
+    ----------
+    c : ndarray (n,)
+        Interpolation points (e.g. an interval's start and collocation points).
+    tau : float
+        Where to evaluate.
+
+    Returns
+    -------
+    L, dL : ndarray (n,)
+        Basis values and their derivatives with respect to tau.
+    """
+    n = c.size
+    L = np.ones(n)
+    dL = np.zeros(n)
+    for j in range(n):
+        others = [r for r in range(n) if r != j]
+        terms = [(tau - c[r]) / (c[j] - c[r]) for r in others]
+        L[j] = np.prod(terms)
+        s = 0.0
+        for m, r in enumerate(others):
+            s += np.prod([t for k, t in enumerate(terms) if k != m]) / (c[j] - c[r])
+        dL[j] = s
+    return L, dL

@@ -10,28 +10,12 @@ import numpy as np
 from ..io.files import atomic_path
 from ..io.trajectory_csv import write_trajectory_csv
 from ..model.lagrangian import FlexibleArmModel
-from .collocation import collocation_matrices
+from .collocation import collocation_matrices, lagrange_weights
 from .plots import plot_plan
 from .request import Request
 from .rigid import rigid_baseline
 from .solve import Outcome
 from .verify import Replay, assess, fine_model, replay
-
-
-def _lagrange_weights(c, tau):
-    """Lagrange basis on points c evaluated at tau (values and derivatives)."""
-    n = c.size
-    L = np.ones(n)
-    dL = np.zeros(n)
-    for j in range(n):
-        others = [r for r in range(n) if r != j]
-        terms = [(tau - c[r]) / (c[j] - c[r]) for r in others]
-        L[j] = np.prod(terms)
-        s = 0.0
-        for m, r in enumerate(others):
-            s += np.prod([t for k, t in enumerate(terms) if k != m]) / (c[j] - c[r])
-        dL[j] = s
-    return L, dL
 
 
 @dataclass(eq=False, repr=False)   # identity comparison (arrays inside); __repr__ below
@@ -44,8 +28,11 @@ class PlanResult:
         The plan can be used: IPOPT converged and the replay on the verification model
         confirms it (``verified``), or IPOPT converged and no verification was asked for
         (``verified`` None).
+    kind : str
+        ``"plan"`` for :func:`~flexarm_ocp.planning.plan`; a profile move's kind otherwise
+        (e.g. ``"zvd-shaped"``, :meth:`from_profile`).
     status : str
-        IPOPT's return status.
+        IPOPT's return status (a profile move: its kind).
     message : str
         One line: what happened, and on failure the likely cause and what to change.
     converged : bool
@@ -107,9 +94,12 @@ class PlanResult:
         The model of the replay.
     verification_note : str
         Empty, or how the replay model's stiffening differs from the planning model's.
+    shaper : Shaper or None
+        The input shaper of a shaped move (:func:`flexarm_ocp.shaping.shaped_move`).
     """
 
     success: bool = False
+    kind: str = "plan"
     status: str = ""
     message: str = ""
     converged: bool = False
@@ -145,6 +135,7 @@ class PlanResult:
     rigid_plan: dict | None = None
     verification_model: FlexibleArmModel | None = None
     verification_note: str = ""
+    shaper: object | None = None
     # planning model, its map to the user's coordinates, the solve, the collocation points
     _pm: FlexibleArmModel | None = None
     _to_user: np.ndarray | None = None
@@ -208,6 +199,58 @@ class PlanResult:
                             f"peak torque {np.max(np.abs(self.tau)):.4g} N m")
         else:
             self.message = cls._failure_message(out, req, T_min)
+        self._conclude(verify, baseline, stages, f"the plan converged in {self.iterations} "
+                       "iterations on the planning model")
+        self.total_time = time.perf_counter() - total_start
+        return self
+
+    @classmethod
+    def from_profile(cls, model, req, t, x, tau, kind, message, verify=True, baseline=True,
+                     total_start=None, stages=None):
+        """A move given by its torque profile rather than planned (e.g. a shaped move), with
+        the same replay verification, files and figures as a plan.
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The user's model (also the rigid baseline's).
+        req : Request
+            The validated move (:func:`.request.validate`).
+        t : ndarray (K,)
+            Knot times over [0, T], increasing.
+        x : ndarray (K, nx)
+            The model's predicted states at ``t``.
+        tau : ndarray (K, n_joints)
+            Torques at ``t`` (linear between knots).
+        kind : str
+            What the move is, e.g. ``"zvd-shaped"`` (the ``status``).
+        message : str
+            One line describing the move.
+        verify, baseline : bool, optional
+            Replay it (and the rigid arm's plan of the same duration) on twice the elements.
+        total_start : float, optional
+            ``time.perf_counter()`` at the start of the call.
+        stages : callable, optional
+            Stage report, ``stages(message)``.
+
+        Returns
+        -------
+        PlanResult
+            ``sample`` interpolates the profile linearly between knots.
+        """
+        start = time.perf_counter() if total_start is None else total_start
+        t = np.asarray(t, float)
+        self = cls(success=True, converged=True, status=kind, kind=kind, message=message,
+                   duration=float(t[-1]), t=t, x=np.asarray(x, float),
+                   tau=np.asarray(tau, float), t_knots=t, tau_knots=np.asarray(tau, float),
+                   model=model, request=req, weights=req.weights,
+                   replay_hold=float(req.replay_hold), _pm=model)
+        self._conclude(verify, baseline, stages, f"the {kind} move")
+        self.total_time = time.perf_counter() - start
+        return self
+
+    def _conclude(self, verify, baseline, stages, what):
+        """Verdict from the replay (when asked for and converged), and the message."""
         self.outcome = "converged" if self.converged else "solver_failed"
         if verify and self.converged:
             self._verify(baseline, stages or (lambda message: None))
@@ -216,10 +259,7 @@ class PlanResult:
             if self.verified:
                 self.message += "; verified by the replay"
             else:
-                self.message = (f"the plan converged in {self.iterations} iterations on the "
-                                f"planning model, but {self.verification_message}")
-        self.total_time = time.perf_counter() - total_start
-        return self
+                self.message = f"{what}, but {self.verification_message}"
 
     def note_shortest_found(self, duration, search_time):
         """Record the free-time plan's duration after an infeasible fixed-duration solve.
@@ -274,7 +314,7 @@ class PlanResult:
         for t in times:
             k = min(int(t / h), N - 1)
             s = (t - k * h) / h
-            L, dL = _lagrange_weights(self._c, s)
+            L, dL = lagrange_weights(self._c, s)
             pts = np.vstack([sol["X"][k], sol["Xc"][k]])
             x = L @ pts
             Xs.append(x)
@@ -295,6 +335,11 @@ class PlanResult:
             States in the user's model coordinates.
         tau : ndarray (len(times), n_joints)
         """
+        if self._outcome is None:   # a profile (from_profile): linear between knots
+            ts = np.clip(np.atleast_1d(np.asarray(times, float)), 0.0, self.duration)
+            x = np.column_stack([np.interp(ts, self.t, c) for c in self.x.T])
+            tau = np.column_stack([np.interp(ts, self.t, c) for c in self.tau.T])
+            return x, tau
         X, _ = self._plan_state(times)
         nq = self._pm.nq
         return self._user_state(X[:, :2 * nq]), X[:, 2 * nq:]
@@ -363,7 +408,7 @@ class PlanResult:
         """
         def f(v):
             return None if v is None or not np.isfinite(v) else float(v)
-        return {"status": self.outcome, "success": self.success,
+        return {"status": self.outcome, "kind": self.kind, "success": self.success,
                 "solver_status": self.status, "converged": self.converged,
                 "verified": self.verified,
                 "verification_message": self.verification_message or None,

@@ -1,0 +1,250 @@
+"""Shaped moves: the rigid arm's rest-to-rest move convolved with an input shaper tuned to the
+arm's vibration modes at the goal (docs/formulation.md §F10).
+
+The base move is the rest-to-rest quintic in the joint angles (the smooth rigid move).  Its
+angles are shaped, θ_s(t) = Σ A_i θ(t − t_i) (eq. F10.2, and likewise the rates and
+accelerations), and the torque is the rigid twin's inverse dynamics along θ_s.  On one link
+that is the base torque convolved with the shaper (τ = J θ̈ + gravity); either way the torque
+seen by each vibration mode is the shaped one, so the mode's residual vibration is the base
+move's times V(ω, ζ).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..control.linearization import jacobians, pole_table
+import time
+
+from ..core.errors import ModelInputError
+from ..core.interrupt import interruptible
+from ..core.validation import integer, positive, vector
+from ..planning.request import PlanInputError, quintic, validate
+from ..planning.result import PlanResult
+from ..planning.systems import rigid_system
+from ..simulation.driver import simulate
+from .shapers import Shaper, shaper
+
+
+def vibration_modes(model, angles, count=1):
+    """Frequencies and damping ratios of the arm's lowest vibration modes about the static
+    equilibrium at ``angles``, joints free (the torque-driven arm), from the eigenvalues of the
+    exact linearization.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm.
+    angles : array_like (n_joints,)
+        Joint angles of the configuration (rad).
+    count : int, optional
+        How many modes (the lowest oscillatory pole pairs).
+
+    Returns
+    -------
+    omega : ndarray (count,)
+        Undamped natural frequencies (rad/s).
+    zeta : ndarray (count,)
+        Damping ratios.
+    """
+    eq = model.static_equilibrium(angles)
+    A, _ = jacobians(model, eq.x, eq.tau)
+    p = np.linalg.eigvals(A)
+    osc = p[p.imag > 1e-9 * max(1.0, np.max(np.abs(p)))]
+    if osc.size < count:
+        raise ModelInputError(f"the arm has {osc.size} vibration modes at this pose; asked "
+                              f"for {count}")
+    wn, zeta = pole_table(osc)
+    order = np.argsort(wn)[:count]
+    return wn[order], np.clip(zeta[order], 0.0, None)
+
+
+def shaped_profile(model, start, goal, shp, base_duration, dt=None):
+    """Shaped joint angles and the rigid twin's torque along them.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm (its rigid twin gives the torque).
+    start, goal : ndarray (n_joints,)
+        Joint angles (rad).
+    shp : Shaper
+        The shaper.
+    base_duration : float
+        Duration of the unshaped quintic (s).
+    dt : float, optional
+        Knot spacing (s), default min(1 ms, total/2000).
+
+    Returns
+    -------
+    t : ndarray (K,)
+        Knot times over [0, base_duration + shp.duration].
+    theta, dtheta, ddtheta : ndarray (K, n_joints)
+        Shaped angles, rates, accelerations.
+    tau : ndarray (K, n_joints)
+        Torque (N m), linear between knots.
+    """
+    T = base_duration + shp.duration
+    dt = dt or min(1e-3, T / 2000)
+    t = np.linspace(0.0, T, int(np.ceil(T / dt)) + 1)
+    n = start.size
+    th, dth, ddth = (np.zeros((t.size, n)) for _ in range(3))
+    for A, ti in zip(shp.amplitudes, shp.times):
+        q, dq, ddq = quintic(start, goal, np.maximum(t - ti, 0.0), base_duration)
+        on = (t >= ti)[:, None]   # before its impulse a term holds the start, at rest
+        th += A * np.where(on, q, start)
+        dth += A * np.where(on, dq, 0.0)
+        ddth += A * np.where(on, ddq, 0.0)
+    rs = rigid_system(model)
+    res = rs.residual.map(t.size)
+    # the residual is M a + f − B τ on the joint rows: τ solves residual(θ, θ̇, θ̈, τ) = 0,
+    # linear in τ with B = I on the joints
+    r0 = np.array(res(th.T, dth.T, ddth.T, np.zeros((n, t.size)))).T
+    r1 = np.array(res(th.T, dth.T, ddth.T, np.ones((n, t.size)))).T
+    tau = -r0 / (r1 - r0)
+    return t, th, dth, ddth, tau
+
+
+def check_move(model, goal, start, kind, modes, duration):
+    """Validate a shaped-move request: (start, goal, modes, duration or None).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm.
+    goal, start : array_like or None
+        Joint angles (rad); start defaults to zeros.
+    kind : str
+        Shaper kind.
+    modes : int
+        Modes to shape.
+    duration : float or None
+        Total duration (s).
+
+    Returns
+    -------
+    tuple
+    """
+    n = model.n_joints
+    needs = "one angle per joint ({n})"
+    goal = vector(goal, n, "goal", needs=needs)
+    start = np.zeros(n) if start is None else vector(start, n, "start", needs=needs)
+    modes = integer(modes, "modes", 1, 8)
+    if duration is not None:
+        duration = positive(duration, "duration")
+    if not np.any(goal != start):
+        raise ModelInputError("goal equals start: there is no move to shape")
+    return start, goal, modes, duration
+
+
+def shaper_for(model, goal, kind="zvd", modes=1, vtol=0.05):
+    """The shaper tuned to the arm's lowest ``modes`` vibration modes at the goal pose.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm.
+    goal : array_like
+        Joint angles of the goal (rad).
+    kind : {'zv', 'zvd', 'zvdd', 'ei'}
+        Shaper kind.
+    modes : int, optional
+        Modes to shape (one shaper per mode, convolved).
+    vtol : float, optional
+        EI tolerance.
+
+    Returns
+    -------
+    Shaper
+    """
+    w, z = vibration_modes(model, goal, modes)
+    return shaper(kind, w, z, vtol=vtol)
+
+
+def shaped_move(model, goal, start=None, kind="zvd", duration=1.0, modes=1, vtol=0.05,
+                torque_limit=None, verify=True, baseline=True, dt=None, stages=None):
+    """The rigid arm's smooth rest-to-rest move, shaped for the arm's vibration modes at the
+    goal: the input-shaping baseline of a plan, in the same result type.
+
+    The base move is the quintic of ``duration − t_N`` (t_N: the shaper's length); its angles
+    are convolved with the shaper and the torque is the rigid twin's inverse dynamics along
+    them (module docstring).  The shaper is tuned to the lowest ``modes`` vibration modes of
+    the torque-driven arm (joints free) about the static equilibrium at the goal, with their
+    damping, from the exact linearization.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm.
+    goal : float or array_like
+        Goal joint angles (rad).
+    start : array_like, optional
+        Start joint angles (rad), default zeros.
+    kind : {'zv', 'zvd', 'zvdd', 'ei', 'none'} or Shaper, optional
+        The shaper (default ZVD); 'none' gives the unshaped quintic of the whole duration.
+    duration : float, optional
+        Total duration of the move, shaping included (s); default 1 s, as :func:`~flexarm_ocp.plan`.
+    modes : int, optional
+        Vibration modes to shape, lowest first (one shaper each, convolved).
+    vtol : float, optional
+        EI's tolerated vibration at the design frequency.
+    torque_limit : float or array_like, optional
+        Overrides the arm's torque limits; a move that needs more fails (``success`` False).
+    verify, baseline : bool, optional
+        Replay the move (and the rigid arm's optimal plan of the same duration) on twice the
+        elements, as a plan is verified.
+    dt : float, optional
+        Knot spacing of the torque profile (s), default min(1 ms, duration/2000).
+    stages : callable, optional
+        ``stages(message)`` before each long step.
+
+    Returns
+    -------
+    PlanResult
+        ``kind`` e.g. ``"zvd-shaped"``; ``t_knots``/``tau_knots`` the torque profile; ``x`` the
+        model's simulated response to it; the replay figures as for a plan.  The shaper is
+        kept as ``result.shaper``.
+
+    Raises
+    ------
+    PlanInputError
+        For a bad request, or a duration not longer than the shaper.
+    """
+    t0 = time.perf_counter()
+    with interruptible():
+        req = validate(model, goal, start, duration, False, torque_limit, None, None, 100, 3,
+                       "radau")
+        n_modes = integer(modes, "modes", 1, 8, error=PlanInputError)
+        if isinstance(kind, Shaper):
+            shp = kind
+        elif str(kind).lower() == "none":
+            shp = Shaper("none", np.ones(1), np.zeros(1), (), ())
+        else:
+            w, z = vibration_modes(model, req.goal, n_modes)
+            shp = shaper(kind, w, z, vtol=vtol)
+        base = req.duration - shp.duration
+        if base <= 0:
+            raise PlanInputError(f"duration = {req.duration:.4g} s is not allowed: the "
+                                 f"{shp.kind} shaper alone lasts {shp.duration:.4g} s; give "
+                                 "more")
+        t, th, dth, _, tau = shaped_profile(model, req.start, req.goal, shp, base, dt)
+        label = "unshaped" if shp.kind == "none" else f"{shp.kind}-shaped"
+        peak = np.max(np.abs(tau), axis=0)
+        over = peak > req.torque_limit * (1 + 1e-9)
+        if stages:
+            stages("simulating the move on the model")
+        eq = model.static_equilibrium(req.start)
+        sim = simulate(model, req.duration, x0=eq.x, torque=(t, tau), hold="linear",
+                       output_dt=req.duration / 1000)
+        x = np.column_stack([np.interp(t, sim.t, c) for c in sim.x.T])
+        msg = (f"{label} quintic: base {base:.4g} s + shaper {shp.duration:.4g} s, peak torque "
+               f"{np.max(peak):.4g} N m")
+        ok = sim.success and not np.any(over)
+        res = PlanResult.from_profile(model, req, t, x, tau, label, msg, verify=verify and ok,
+                                      baseline=baseline, total_start=t0, stages=stages)
+        if not ok:
+            res.success, res.converged, res.outcome = False, False, "solver_failed"
+            res.message = (f"the {label} move needs {np.max(peak / req.torque_limit):.3g}× the "
+                           "torque limit; give a longer duration" if np.any(over)
+                           else f"the {label} move: {sim.message}")
+    res.shaper = shp
+    return res

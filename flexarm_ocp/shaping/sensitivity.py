@@ -1,0 +1,185 @@
+"""Sensitivity of a move to the arm's parameters: the same torques replayed on arms whose
+parameter differs from the one the move was designed for (docs/formulation.md §F10).
+
+The replay is the plan's own verification (:func:`flexarm_ocp.planning.verify.replay`): the
+torque knots with linear hold on the arm with twice the elements and the same kind of model,
+then a hold at the last torque; the residual vibration is the peak tip deflection about the
+static value after the move.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import ModelInputError
+from ..core.interrupt import check as check_interrupt
+from ..io.figures import new_figure, save_figure
+from ..model.lagrangian import FlexibleArmModel
+from ..model.parameters import get_parameter, set_parameter
+from ..planning.verify import fine_model, replay
+from .moves import vibration_modes
+
+
+@dataclass(eq=False)
+class Sensitivity:
+    """Residual vibration of one move against one parameter.
+
+    Attributes
+    ----------
+    label : str
+        Name of the move (e.g. ``"plan"``, ``"zvd"``).
+    parameter : str
+        Parameter path.
+    nominal : float
+        The value the move was designed for.
+    values : ndarray
+        Parameter values replayed.
+    residual_vibration : ndarray
+        Peak residual tip vibration (m) at each value (inf where the replay failed).
+    frequency_ratio : ndarray
+        First vibration mode's frequency at the goal, at each value, over its nominal one.
+    wall_time : float
+        Seconds for the study.
+    """
+
+    label: str
+    parameter: str
+    nominal: float
+    values: np.ndarray
+    residual_vibration: np.ndarray
+    frequency_ratio: np.ndarray
+    wall_time: float = 0.0
+    messages: list = field(default_factory=list)
+
+    def worst(self) -> float:
+        """Largest residual vibration over the values (m).
+
+        Returns
+        -------
+        float
+        """
+        return float(np.max(self.residual_vibration))
+
+    def summary(self) -> dict:
+        """JSON-ready figures.
+
+        Returns
+        -------
+        dict
+        """
+        fin = lambda a: [float(v) if np.isfinite(v) else None for v in a]
+        return {"label": self.label, "parameter": self.parameter, "nominal": self.nominal,
+                "values": fin(self.values), "residual_vibration_m": fin(self.residual_vibration),
+                "frequency_ratio": fin(self.frequency_ratio),
+                "worst_residual_vibration_m": self.worst() if np.isfinite(self.worst())
+                else None, "wall_time_s": self.wall_time}
+
+
+def _move_parts(move):
+    """(model, t_knots, tau_knots, start, goal, angles_at) of a plan or shaped move."""
+    try:
+        model, t, tau = move.model, np.asarray(move.t_knots), np.asarray(move.tau_knots)
+        start, goal = np.asarray(move.request.start), np.asarray(move.request.goal)
+    except AttributeError:
+        raise ModelInputError("move: give a plan or a shaped move (a result with model, "
+                              "t_knots, tau_knots and request)") from None
+    if not isinstance(model, FlexibleArmModel) or t.ndim != 1 or t.size < 2:
+        raise ModelInputError("move: it has no torque profile to replay (a failed plan?)")
+    return model, t, tau, start, goal, move.angles_at
+
+
+def sensitivity(move, parameter, values, label=None, progress=None) -> Sensitivity:
+    """Replay a move on arms whose ``parameter`` takes each of ``values``.
+
+    Parameters
+    ----------
+    move : PlanResult
+        A plan (:func:`flexarm_ocp.plan`) or shaped move
+        (:func:`flexarm_ocp.shaping.shaped_move`).
+    parameter : str
+        Parameter path, e.g. ``"payload.mass"``, ``"links[0].EI"``, ``"links[0].damping"``,
+        ``"links[0].hub_inertia"``.
+    values : sequence of float or str
+        Values to replay; strings are relative to the nominal one (``"-10%"``, ``"x1.2"``).
+    label : str, optional
+        Name of the move on figures; default its kind.
+    progress : callable, optional
+        ``progress(done, total)`` after each replay.
+
+    Returns
+    -------
+    Sensitivity
+
+    Raises
+    ------
+    ArmConfigError
+        For a parameter path that does not exist or a value the arm would refuse.
+    """
+    t0 = time.perf_counter()
+    model, t, tau, start, goal, angles_at = _move_parts(move)
+    arm = model.arm
+    nominal = get_parameter(arm, parameter)
+    vals = list(values) if np.ndim(values) else [values]
+    if not vals:
+        raise ModelInputError("values: give at least one parameter value")
+    arms = [set_parameter(arm, parameter, v) for v in vals]   # validate all before any work
+    kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
+    w_nom = vibration_modes(model, goal, 1)[0][0]
+    resid, ratio, msgs = [], [], []
+    for k, a in enumerate(arms):
+        m = FlexibleArmModel(a, geometric_stiffening=kind, modes=model.modes)
+        fine, _ = fine_model(m)
+        r = replay(fine, t, tau, start, goal, angles_at, hold=getattr(move, "replay_hold", 3.0))
+        resid.append(r.residual_vibration if r.success else np.inf)
+        msgs.append("" if r.success else r.message)
+        ratio.append(vibration_modes(m, goal, 1)[0][0] / w_nom)
+        check_interrupt()
+        if progress is not None:
+            progress(k + 1, len(arms))
+    return Sensitivity(label=label or getattr(move, "kind", "move"), parameter=parameter,
+                       nominal=nominal, values=np.array([get_parameter(a, parameter)
+                                                         for a in arms]),
+                       residual_vibration=np.array(resid), frequency_ratio=np.array(ratio),
+                       wall_time=time.perf_counter() - t0, messages=msgs)
+
+
+def plot_sensitivity(curves, path=None, relative_to=None, against="value"):
+    """Residual vibration of several moves against a parameter, on one figure.
+
+    Parameters
+    ----------
+    curves : sequence of Sensitivity
+        One per move, same parameter.
+    path : str, optional
+        Write the figure there (atomically).
+    relative_to : float, optional
+        Express the vibration in % of this amplitude (m), e.g. the unshaped move's at nominal,
+        as the input-shaping literature does; default millimetres.
+    against : {'value', 'frequency'}
+        x axis: the parameter's value, or the first mode's frequency ratio ω/ω_nominal.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    if not curves:
+        raise ModelInputError("curves: give at least one sensitivity curve")
+    fig = new_figure(figsize=(7, 4.5))
+    ax = fig.add_subplot(1, 1, 1)
+    for c in curves:
+        x = c.frequency_ratio if against == "frequency" else c.values
+        y = c.residual_vibration * (100.0 / relative_to if relative_to else 1e3)
+        ax.plot(x, y, marker="o", ms=3, label=c.label)
+    ax.axvline(1.0 if against == "frequency" else curves[0].nominal, color="0.6", lw=0.8,
+               ls="--")
+    ax.set_xlabel("first-mode frequency ratio ω/ω_design" if against == "frequency"
+                  else curves[0].parameter)
+    ax.set_ylabel("residual vibration (%)" if relative_to else "residual tip vibration (mm)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    if path:
+        save_figure(fig, path)
+    return fig
