@@ -32,6 +32,10 @@ def add_parser(sub, arm_argument):
     p.add_argument("--intervals", type=positive_int("--intervals"), default=100, metavar="N")
     p.add_argument("--degree", type=positive_int("--degree"), default=3, metavar="D")
     add_model_options(p)
+    p.add_argument("--baseline", choices=("zv", "zvd", "zvdd", "ei"), metavar="zv|zvd|ei",
+                   help="also build the input-shaped move of the same duration (the rigid "
+                        "quintic convolved with this shaper, tuned to the first mode at the "
+                        "goal), replay it like the plan and print both (JSON key 'baseline')")
     p.add_argument("--no-verify", action="store_true",
                    help="skip the replay on the finer model and the rigid baseline")
     p.add_argument("--out", default="plan.csv", metavar="FILE.csv",
@@ -83,11 +87,14 @@ def run(args) -> int:
              free_time=args.free_time, torque_limit=args.torque_limit,
              intervals=args.intervals, degree=args.degree, verify=not args.no_verify,
              baseline=not args.no_verify, progress=progress, stages=stages)
+    shaped = _baseline(args, model, p, stages) if args.baseline and p.success else None
     if p.success:
         p.to_csv(args.out)
         if args.plot:
             p.plot(args.plot)
     report = p.summary()
+    if shaped is not None:
+        report["baseline"] = shaped.summary()
     if args.json:   # on failure the command line also prints the message on stderr
         print_json(report)
     elif not p.success:   # a failed computation: its message goes to stderr
@@ -100,6 +107,20 @@ def run(args) -> int:
                   + (f" (rigid plan: {1e3 * p.rigid_residual_vibration:.4g} mm, "
                      f"{ratio:.0f}x more)" if ratio else "")
                   + f"; tracking {p.tracking_error:.2g} rad")
+        if shaped is not None:
+            print(f"baseline: {shaped.message}"
+                  + (f"; residual vibration {1e3 * shaped.residual_vibration:.4g} mm"
+                     if shaped.residual_vibration is not None else ""))
         if p.success:
             print(f"wrote {args.out}" + (f" and {args.plot}" if args.plot else ""))
     return 0 if p.success else 1
+
+
+def _baseline(args, model, p, stages):
+    """The shaped move of the plan's duration, replayed like the plan (``--baseline``)."""
+    from ..shaping import shaped_move   # heavy: imported when the command runs
+    if stages:
+        stages(f"{args.baseline}-shaped baseline of the same duration")
+    return shaped_move(model, args.goal, start=args.start, kind=args.baseline,
+                       duration=p.duration, torque_limit=args.torque_limit,
+                       verify=not args.no_verify, baseline=False, stages=stages)
