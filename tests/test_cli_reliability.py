@@ -163,7 +163,7 @@ def test_unwritable_output_folder_is_refused(tmp_path, capsys):
 def test_input_files_with_bad_content(tmp_path, capsys):
     (tmp_path / "one_row.csv").write_text("t,tau1\n0,1\n")
     judge(["simulate", "--elements", "1", "--torque-csv", "one_row.csv"], tmp_path, capsys,
-          says=["--torque-csv 'one_row.csv'", "increasing t"])
+          says=["--torque-csv 'one_row.csv'", "at least 2"])
     (tmp_path / "motion.csv").write_text("t,theta1\n" + "".join(f"{k},0\n" for k in range(5)))
     judge(["simulate", "--elements", "1", "--joint-motion-csv", "motion.csv", "--theta0", "1"],
           tmp_path, capsys, says=["--theta0 does not apply with --joint-motion-csv"])

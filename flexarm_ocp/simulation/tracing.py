@@ -13,6 +13,7 @@ an exception) the caller falls back to the Python callback and warns once
 """
 from __future__ import annotations
 
+import re
 import warnings
 
 import casadi as ca
@@ -82,7 +83,7 @@ def trace(fn, numeric, n_x, n_out, probes, name):
             col = _column(_flatten(out), n_out)
             F = ca.Function(name, args, [col])
         except Exception as exc:   # any failure on symbols means: call it from Python
-            return None, one_line(f"{type(exc).__name__}: {exc}")[:120]
+            return None, _why(exc)
     for p in probes:
         try:
             direct = np.asarray(numeric(*p), float).ravel()
@@ -95,6 +96,15 @@ def trace(fn, numeric, n_x, n_out, probes, name):
         if not same:
             return None, f"its value on CasADi symbols differs from the direct call at t = {p[0]:g} s"
     return F, None
+
+
+def _why(exc):
+    """One short line for a failure on symbols, without CasADi's source locations."""
+    text = one_line(str(exc))
+    if "truth value" in text:
+        return "it branches on the value of t or x (if, and, or, max, min)"
+    text = re.sub(r"\S*\.(?:cpp|hpp|py):\d+:?\s*", "", text)
+    return f"{type(exc).__name__}: {text}"[:120]
 
 
 def _flatten(out):
