@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-ORDER = ["model", "stiffening", "simulate", "linear", "plan", "growth", "plan_grid"]
+ORDER = ["startup", "model", "stiffening", "simulate", "linear", "plan", "shaping", "growth",
+         "plan_grid"]
 
 
 def run(names):

@@ -135,3 +135,16 @@ def test_cli_sensitivity_needs_named_columns(tmp_path, capsys):
     (tmp_path / "move.csv").write_text("time,torque\n0,0.1\n0.5,0\n")
     judge(["sensitivity", "move.csv", "--arm", "lab-rig", "--vary", "payload.mass=0:1"],
           tmp_path, capsys, says=["move.csv", "theta1", "tau1"])
+
+
+def test_shaped_move_under_gravity_uses_the_sagged_arms_holding_torque():
+    # the seed arm raised to upright in a vertical plane: with the rigid twin's gravity torque
+    # the sag (61 mm at horizontal) makes the joint lag and the move ends 68 mm off; with the
+    # sagged arm's holding torque it is confirmed by its replay
+    model = fa.FlexibleArmModel(fa.load_arm("paper"))
+    z = fa.shaped_move(model, GOAL, kind="zvd", duration=1.0, baseline=False)
+    hold = model.static_equilibrium([GOAL]).tau
+    scale = abs(model.static_equilibrium([0.0]).tau[0])   # holding torque at horizontal
+    assert z.tau_knots[0] == pytest.approx(model.static_equilibrium([0.0]).tau, rel=1e-4)
+    assert z.tau_knots[-1] == pytest.approx(hold, abs=1e-4 * scale)
+    assert z.success and z.residual_vibration < 5e-3 and z.final_tip_error < 0.01

@@ -3,10 +3,12 @@ arm's vibration modes at the goal (docs/formulation.md §F10).
 
 The base move is the rest-to-rest quintic in the joint angles (the smooth rigid move).  Its
 angles are shaped, θ_s(t) = Σ A_i θ(t − t_i) (eq. F10.2, and likewise the rates and
-accelerations), and the torque is the rigid twin's inverse dynamics along θ_s.  On one link
-that is the base torque convolved with the shaper (τ = J θ̈ + gravity); either way the torque
-seen by each vibration mode is the shaped one, so the mode's residual vibration is the base
-move's times V(ω, ζ).
+accelerations), and the torque is the rigid twin's inverse dynamics along θ_s with its gravity
+torque replaced by the holding torque of the sagged flexible arm at θ_s (so that the joints
+follow θ_s where the sag shortens the links' moment arms).  For a rigid link that is the base
+torque convolved with the shaper (τ = J θ̈ + gravity); either way the torque seen by each
+vibration mode is the shaped one, so the mode's residual vibration is the base move's times
+V(ω, ζ).
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from ..core.interrupt import interruptible
 from ..core.validation import integer, positive, vector
 from ..planning.request import PlanInputError, quintic, validate
 from ..planning.result import PlanResult
-from ..planning.systems import rigid_system
+from ..planning.systems import quasi_static_fill, rigid_system
 from ..simulation.driver import simulate
 from .shapers import Shaper, shaper
 
@@ -59,12 +61,12 @@ def vibration_modes(model, angles, count=1):
 
 
 def shaped_profile(model, start, goal, shp, base_duration, dt=None):
-    """Shaped joint angles and the rigid twin's torque along them.
+    """Shaped joint angles and the torque along them (module docstring).
 
     Parameters
     ----------
     model : FlexibleArmModel
-        The arm (its rigid twin gives the torque).
+        The arm.
     start, goal : ndarray (n_joints,)
         Joint angles (rad).
     shp : Shaper
@@ -94,13 +96,18 @@ def shaped_profile(model, start, goal, shp, base_duration, dt=None):
         th += A * np.where(on, q, start)
         dth += A * np.where(on, dq, 0.0)
         ddth += A * np.where(on, ddq, 0.0)
-    rs = rigid_system(model)
-    res = rs.residual.map(t.size)
-    # the residual is M a + f − B τ on the joint rows: τ solves residual(θ, θ̇, θ̈, τ) = 0,
-    # linear in τ with B = I on the joints
-    r0 = np.array(res(th.T, dth.T, ddth.T, np.zeros((n, t.size)))).T
-    r1 = np.array(res(th.T, dth.T, ddth.T, np.ones((n, t.size)))).T
-    tau = -r0 / (r1 - r0)
+    # τ = rigid inverse dynamics − rigid gravity torque + the sagged arm's holding torque: the
+    # joint rows are linear in τ (B = I on the joints), residual(τ) = r0 + (r1 − r0) τ
+    res = rigid_system(model).residual.map(t.size)
+    z = np.zeros((n, t.size))
+    r0 = np.array(res(th.T, dth.T, ddth.T, z)).T
+    r1 = np.array(res(th.T, dth.T, ddth.T, z + 1.0)).T
+    g0 = np.array(res(th.T, z, z, z)).T
+    g1 = np.array(res(th.T, z, z, z + 1.0)).T
+    rigid, gravity = -r0 / (r1 - r0), -g0 / (g1 - g0)
+    still = np.zeros_like(th)
+    hold = quasi_static_fill(model, th, still, still, t)[3]
+    tau = rigid - gravity + hold
     return t, th, dth, ddth, tau
 
 
@@ -167,9 +174,9 @@ def shaped_move(model, goal, start=None, kind="zvd", duration=1.0, modes=1, vtol
 
     The base move is the quintic of ``duration − t_N`` (t_N: the shaper's length); its angles
     are convolved with the shaper and the torque is the rigid twin's inverse dynamics along
-    them (module docstring).  The shaper is tuned to the lowest ``modes`` vibration modes of
-    the torque-driven arm (joints free) about the static equilibrium at the goal, with their
-    damping, from the exact linearization.
+    them, with the sagged arm's holding torque for gravity (module docstring).  The shaper is
+    tuned to the lowest ``modes`` vibration modes of the torque-driven arm (joints free) about
+    the static equilibrium at the goal, with their damping, from the exact linearization.
 
     Parameters
     ----------
