@@ -96,14 +96,23 @@ def test_compiled_radau_gives_the_virtual_machines_numbers(model, tmp_path, monk
     assert len(list(tmp_path.glob("*.so"))) == 2   # the factorization and the step
 
 
-def test_radau_refuses_python_inside_and_huge_models(model):
+def test_radau_refuses_python_inside(model):
     with pytest.raises(ModelInputError, match="cannot evaluate torque"):
         simulate(model, 0.1, method="radau", torque=lambda t, x: [0.0])
     with pytest.raises(ModelInputError, match="continuous controller"):
         simulate(model, 0.1, method="radau", controller=lambda t, x: [0.0])
-    big = FlexibleArmModel("two-link", elements=16)
-    with pytest.raises(ModelInputError, match="at most 48 coordinates"):
-        simulate(big, 0.1, method="radau")
+
+
+def test_radau_beyond_the_straight_line_size_matches_cvodes():
+    # 51 coordinates: the Newton matrices are solved by sparse QR in the graph instead of the
+    # written-out LU; same method, so the same answer as a tight CVODES run
+    big = FlexibleArmModel("lab-rig", elements=25)
+    assert big.nq > radau.STRAIGHT_LINE_MAX
+    ref = simulate(big, 0.1, x0=[0.0], torque=0.05, rtol=1e-10, atol=1e-12)
+    r = simulate(big, 0.1, x0=[0.0], torque=0.05, method="radau", step_size=2e-4)
+    assert r.success and ref.success
+    assert np.max(np.abs(r.tip_position - ref.tip_position)) < 1e-7
+    assert np.max(np.abs(ref.tip_deflection)) > 1e-3   # the arm did bend
 
 
 def test_radau_newton_failure_is_reported_with_the_time(model, monkeypatch):

@@ -14,6 +14,8 @@ implicit form, so that no step ever solves M a = b:
   E2 = kron(Λ₂⁻¹, M)/h + kron(I, R_v) + h kron(Λ₂, R_q) of the complex pair (HW IV.8);
 * both are factorized by an unpivoted LU written out symbolically.  They are dominated by the
   symmetric positive definite M/h + h K, for which the unpivoted factorization is stable.
+  Above 48 coordinates, where the written-out LU makes the graph too large, CasADi's sparse QR
+  solves them inside the graph instead.
 
 A fixed number of Newton iterations is unrolled in the graph; the largest last increment,
 relative to the stage velocities, is an output, so the caller can tell a converged step from
@@ -85,6 +87,9 @@ def prepare_function(parts, acceleration, n, name="radau"):
     Li = np.linalg.inv(L2)
     P = Li[0, 0] * Mm / h + Rv + (h * L2[0, 0]) * Rq
     S = Li[1, 0] * Mm / h + (h * L2[1, 0]) * Rq
+    if n > STRAIGHT_LINE_MAX:   # the step solves with the matrices themselves
+        return ca.Function(name + "_prepare", [x, t, h, p], [a, E1, P, S],
+                           ["x", "t", "h", "p"], ["a", "lu1", "lu2_re", "lu2_im"])
     f1, _ = lu_functions(n, name + "_e1")
     f2, _ = complex_lu_functions(n, name + "_e2")
     lu2_re, lu2_im = f2(P, S)
@@ -116,8 +121,11 @@ def step_function(residual, n, n_newton, name="radau"):
     x, a, t, h = ca.MX.sym("x", 2 * n), ca.MX.sym("a", n), ca.MX.sym("t"), ca.MX.sym("h")
     LU1, LR, LI = ca.MX.sym("lu1", n, n), ca.MX.sym("lu2_re", n, n), ca.MX.sym("lu2_im", n, n)
     p = ca.MX.sym("p", residual.size1_in(4))
-    _, s1 = lu_functions(n, name + "_e1")
-    _, s2 = complex_lu_functions(n, name + "_e2")
+    if n > STRAIGHT_LINE_MAX:
+        s1, s2 = _linsol_solves()
+    else:
+        _, s1 = lu_functions(n, name + "_e1")
+        _, s2 = complex_lu_functions(n, name + "_e2")
     q, v = x[:n], x[n:]
     Am, Ai, Tm, Ti = (ca.DM(M) for M in (A, AINV, T, T_INV))
     cT = ca.DM(C).T
@@ -178,8 +186,20 @@ def interval_function(prepare, step, n, n_sub, n_groups=1, name="radau_interval"
 
 
 # ------------------------------------------------------------------ the arm's equations
-#: coordinates above which the straight-line factorizations make the generated code too large
-MAX_COORDINATES = 48
+#: coordinates above which the straight-line factorizations make the generated code too large;
+#: larger models solve E1 and E2 with CasADi's sparse QR inside the graph (any size)
+STRAIGHT_LINE_MAX = 48
+
+
+def _linsol_solves():
+    """Solves with E1 and with E2 = [[P, −S], [S, P]] by CasADi's sparse QR in the graph (the
+    matrices are passed in place of their factors; each solve factorizes anew)."""
+    def s1(E1, b):
+        return ca.solve(E1, b, "qr")
+
+    def s2(P, S, b):
+        return ca.solve(ca.blockcat([[P, -S], [S, P]]), b, "qr")
+    return s1, s2
 
 
 def _sx_pieces(r, a, q, v, args):
@@ -322,8 +342,9 @@ def simulate_march(model, kind, K, n_sub, limits=None, motion=None, compiled=Fal
 def check_allowed(model, torque, controller, control_period, joint_motion):
     """Refuse inputs ``simulate(method='radau')`` cannot run.
 
-    The march is one graph of the equations, so nothing in it can call Python, and its size
-    is bounded by :data:`MAX_COORDINATES`.
+    The march is one graph of the equations, so nothing in it can call Python.  Up to
+    :data:`STRAIGHT_LINE_MAX` coordinates the Newton matrices are factorized by straight-line
+    LU in the graph; above, they are solved by CasADi's sparse QR (slower per step, any size).
 
     Parameters
     ----------
@@ -335,8 +356,8 @@ def check_allowed(model, torque, controller, control_period, joint_motion):
     Raises
     ------
     ModelInputError
-        For a Python torque or continuous controller, or too many coordinates (a Python
-        joint motion that does not trace is refused when the march is built).
+        For a Python torque or continuous controller (a Python joint motion that does not
+        trace is refused when the march is built).
     """
     py = ("torque(t, x)" if callable(torque) else
           "a continuous controller" if controller is not None and control_period is None else
@@ -346,7 +367,3 @@ def check_allowed(model, torque, controller, control_period, joint_motion):
             f"method = 'radau' cannot evaluate {py} (Python): give torques as a constant or "
             "samples, a controller with control_period, or joint motion as samples or a "
             "casadi.Function; or use an adaptive method"))
-    if model.nq > MAX_COORDINATES:
-        raise ModelInputError(one_line(
-            f"method = 'radau' allows at most {MAX_COORDINATES} coordinates, the model has "
-            f"{model.nq}: use fewer elements, modes=..., or an adaptive method"))
