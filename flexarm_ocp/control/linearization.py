@@ -295,6 +295,13 @@ def _mass(model, q):
     return 0.5 * (M + M.T)
 
 
+def _mass_and_stiffness(model, A, x):
+    """M at the operating state and K = −M ∂q̈/∂q from A = [[0, I], [−M⁻¹K, −M⁻¹D]]."""
+    nq = model.nq
+    M = _mass(model, np.asarray(x, dtype=float)[:nq])
+    return M, -M @ A[nq:, :nq]
+
+
 def rigid_joint_inertia(model, angles):
     """Inertia about each joint of the straight (undeformed) arm, outboard joints locked.
 
@@ -337,9 +344,7 @@ def modal_basis(model, A, x):
     ndarray (nx, nx)
         T.
     """
-    nq = model.nq
-    M = _mass(model, np.asarray(x, dtype=float)[:nq])
-    K = -M @ A[nq:, :nq]  # A = [[0, I], [−M⁻¹K, −M⁻¹D]] at rest
+    M, K = _mass_and_stiffness(model, A, x)
     check_mass_matrix(model, M)
     lam, phi = scipy.linalg.eigh(0.5 * (K + K.T), M)
     scale = np.maximum(np.sqrt(np.abs(lam)), 1.0)
@@ -374,9 +379,7 @@ def controlled_mode_frequency(model, A, x):
     float
         Frequency in Hz (0 if the model has no vibration mode).
     """
-    nq = model.nq
-    M = _mass(model, np.asarray(x, dtype=float)[:nq])
-    K = -M @ A[nq:, :nq]
+    M, K = _mass_and_stiffness(model, A, x)
     try:
         lam = scipy.linalg.eigh(0.5 * (K + K.T), M, eigvals_only=True)
     except (np.linalg.LinAlgError, ValueError):

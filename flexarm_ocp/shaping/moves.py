@@ -19,7 +19,7 @@ import time
 
 from ..core.errors import ModelInputError
 from ..core.interrupt import interruptible
-from ..core.validation import integer, positive, vector
+from ..core.validation import integer
 from ..planning.request import PlanInputError, quintic, validate
 from ..planning.result import PlanResult
 from ..planning.systems import quasi_static_fill, rigid_system
@@ -111,38 +111,6 @@ def shaped_profile(model, start, goal, shp, base_duration, dt=None):
     return t, th, dth, ddth, tau
 
 
-def check_move(model, goal, start, kind, modes, duration):
-    """Validate a shaped-move request: (start, goal, modes, duration or None).
-
-    Parameters
-    ----------
-    model : FlexibleArmModel
-        The arm.
-    goal, start : array_like or None
-        Joint angles (rad); start defaults to zeros.
-    kind : str
-        Shaper kind.
-    modes : int
-        Modes to shape.
-    duration : float or None
-        Total duration (s).
-
-    Returns
-    -------
-    tuple
-    """
-    n = model.n_joints
-    needs = "one angle per joint ({n})"
-    goal = vector(goal, n, "goal", needs=needs)
-    start = np.zeros(n) if start is None else vector(start, n, "start", needs=needs)
-    modes = integer(modes, "modes", 1, 8)
-    if duration is not None:
-        duration = positive(duration, "duration")
-    if not np.any(goal != start):
-        raise ModelInputError("goal equals start: there is no move to shape")
-    return start, goal, modes, duration
-
-
 def shaper_for(model, goal, kind="zvd", modes=1, vtol=0.05):
     """The shaper tuned to the arm's lowest ``modes`` vibration modes at the goal pose.
 
@@ -226,8 +194,7 @@ def shaped_move(model, goal, start=None, kind="zvd", duration=1.0, modes=1, vtol
         elif str(kind).lower() == "none":
             shp = Shaper("none", np.ones(1), np.zeros(1), (), ())
         else:
-            w, z = vibration_modes(model, req.goal, n_modes)
-            shp = shaper(kind, w, z, vtol=vtol)
+            shp = shaper_for(model, req.goal, kind, n_modes, vtol)
         base = req.duration - shp.duration
         if base <= 0:
             raise PlanInputError(f"duration = {req.duration:.4g} s is not allowed: the "
