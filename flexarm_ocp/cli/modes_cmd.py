@@ -46,14 +46,8 @@ def run(args) -> int:
     k = min(args.count, res.frequencies.size)
     hz = res.frequencies_hz[:k]
     if args.json:
-        print_json({"arm": arm.name, "elements": list(arm.n_elements),
-                    "clamped": bool(args.clamped),
-                    "stiffening": model.stiffening, "modes": model.modes,
-                    "angles_rad": [float(a) for a in res.q[model.joint_indices]],
-                    "gravity": bool(not args.no_gravity and arm.gravity > 0),
-                    "frequencies_hz": [float(f) for f in hz],
-                    "frequencies_rad_s": [float(f) for f in res.frequencies[:k]],
-                    "unstable": int(res.unstable), "note": res.note})
+        from ..model.modes import modal_summary   # heavy (CasADi): imported when it runs
+        print_json(modal_summary(model, res, args.count, gravity=not args.no_gravity))
         return 0
     kind = "clamped joints" if args.clamped else "free joints"
     print(f"{arm.name}: {arm.n_links} link(s), elements {list(arm.n_elements)}, {kind}")

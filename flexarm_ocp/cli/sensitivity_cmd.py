@@ -75,31 +75,14 @@ def run(args) -> int:
     int
         Exit status.
     """
-    import numpy as np   # heavy: imported when the command runs
-    from ..io.trajectory_csv import read_columns   # heavy: imported when the command runs
-    from ..planning.request import validate   # heavy: imported when the command runs
-    from ..planning.result import PlanResult   # heavy: imported when the command runs
     from ..shaping.sensitivity import (   # heavy: imported when the command runs
-        plot_sensitivity, sensitivity)
+        move_from_csv, plot_sensitivity, sensitivity)
     if args.plot:
         check_output_path(args.plot, "--plot")
     arm, model = build_model(args)
-    n = model.n_joints
-    names = ["t"] + [f"theta{i}" for i in range(1, n + 1)] + [f"tau{i}" for i in range(1, n + 1)]
-    cols = read_columns(args.move, names, what=f"MOVE {args.move!r}", min_rows=2)
-    t = cols["t"]
-    if abs(t[0]) > 1e-12:
-        raise UsageError(f"MOVE {args.move!r}: t must start at 0 (starts at {t[0]:g})")
-    theta = np.column_stack([cols[f"theta{i}"] for i in range(1, n + 1)])
-    tau = np.column_stack([cols[f"tau{i}"] for i in range(1, n + 1)])
+    move = move_from_csv(model, args.move)
     path, spec = args.vary
     values = _values(arm, path, spec, args.count)
-    req = validate(model, theta[-1], theta[0], float(t[-1]), False, None, None, None, 100, 3,
-                   "radau")
-    x = np.zeros((t.size, model.nx))
-    x[:, model.joint_indices] = theta   # the planned angles (for the tracking error)
-    move = PlanResult.from_profile(model, req, t, x, tau, "replayed", f"{args.move}",
-                                   verify=False)
 
     def progress(done, total):
         if not args.json:

@@ -135,16 +135,8 @@ def run(args) -> int:
                        rtol=args.rtol, compiled=args.compiled, step_size=args.step_size,
                        progress=progress)
     written = _write(res, args)
-    report = res.summary()
-    report["status"] = "success" if res.success else "failed"
-    report["stiffening"] = model.stiffening
+    report = res.report(model, driven=torque is not None or motion is not None)
     report["wrote"] = written
-    undamped = all(l.damping == 0 and l.joint_friction == 0 for l in arm.links)
-    if not (undamped and torque is None and motion is None):
-        report["energy_drift"] = None
-    for key in ("energy_drift", "max_tip_deflection_m"):   # JSON has no NaN or infinity
-        if report[key] is not None and not math.isfinite(report[key]):
-            report[key] = None
     if not res.success:   # one line on stderr: what failed, when, and what was written
         n = res.t.size
         samples = f"{n} sample{'s' if n != 1 else ''} to t = {res.t[-1] if n else 0.0:g} s"

@@ -277,6 +277,34 @@ def modal_analysis(model, clamped=False, angles=None, gravity=True):
     return res
 
 
+def modal_summary(model, res, count=6, gravity=True):
+    """The figures of a modal analysis as a JSON-ready dict (the keys of ``flexarm modes --json``).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model analysed.
+    res : ModalResult
+        Its :func:`modal_analysis`.
+    count : int, optional
+        How many frequencies to list.
+    gravity : bool, optional
+        Whether gravity was asked for (reported as applied only where the arm has some).
+
+    Returns
+    -------
+    dict
+    """
+    arm, k = model.arm, min(count, res.frequencies.size)
+    return {"arm": arm.name, "elements": list(arm.n_elements), "clamped": bool(res.clamped),
+            "stiffening": model.stiffening, "modes": model.modes,
+            "angles_rad": [float(a) for a in res.q[model.joint_indices]],
+            "gravity": bool(gravity and arm.gravity > 0),
+            "frequencies_hz": [float(f) for f in res.frequencies_hz[:k]],
+            "frequencies_rad_s": [float(f) for f in res.frequencies[:k]],
+            "unstable": int(res.unstable), "note": res.note}
+
+
 def _flag(value, what):
     """A yes/no argument: a bool (or numpy bool), else one clear error."""
     if not isinstance(value, (bool, np.bool_)):

@@ -16,8 +16,11 @@ import numpy as np
 from ..core.errors import ModelInputError
 from ..core.interrupt import check as check_interrupt
 from ..io.figures import new_figure, save_figure
+from ..io.trajectory_csv import read_columns
 from ..model.lagrangian import FlexibleArmModel
 from ..model.parameters import get_parameter, set_parameter
+from ..planning.request import validate
+from ..planning.result import PlanResult
 from ..planning.verify import fine_model, replay
 from .moves import vibration_modes
 
@@ -125,16 +128,13 @@ def sensitivity(move, parameter, values, label=None, progress=None) -> Sensitivi
     if not vals:
         raise ModelInputError("values: give at least one parameter value")
     arms = [set_parameter(arm, parameter, v) for v in vals]   # validate all before any work
-    kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
     w_nom = vibration_modes(model, goal, 1)[0][0]
     resid, ratio, msgs = [], [], []
     for k, a in enumerate(arms):
-        m = FlexibleArmModel(a, geometric_stiffening=kind, modes=model.modes)
-        fine, _ = fine_model(m)
-        r = replay(fine, t, tau, start, goal, angles_at, hold=getattr(move, "replay_hold", 3.0))
-        resid.append(r.residual_vibration if r.success else np.inf)
-        msgs.append("" if r.success else r.message)
-        ratio.append(vibration_modes(m, goal, 1)[0][0] / w_nom)
+        one = replay_on(move, a, w_nom)
+        resid.append(one["residual_vibration_m"])
+        msgs.append(one["message"])
+        ratio.append(one["frequency_ratio"])
         check_interrupt()
         if progress is not None:
             progress(k + 1, len(arms))
@@ -143,6 +143,95 @@ def sensitivity(move, parameter, values, label=None, progress=None) -> Sensitivi
                                                          for a in arms]),
                        residual_vibration=np.array(resid), frequency_ratio=np.array(ratio),
                        wall_time=time.perf_counter() - t0, messages=msgs)
+
+
+def replay_on(move, arm, nominal_frequency=None) -> dict:
+    """Replay a move's torques on one arm, as :func:`sensitivity` does for each value.
+
+    Parameters
+    ----------
+    move : PlanResult
+        A plan or shaped move.
+    arm : Arm
+        The arm to replay on (same joints as the move's).
+    nominal_frequency : float, optional
+        The first vibration mode's frequency at the goal on the move's own arm (rad/s);
+        computed when not given.
+
+    Returns
+    -------
+    dict
+        ``residual_vibration_m`` (inf where the replay failed), ``frequency_ratio`` (the
+        first mode's frequency at the goal over the nominal one) and ``message`` ("" when
+        the replay succeeded).
+    """
+    model, t, tau, start, goal, angles_at = _move_parts(move)
+    if nominal_frequency is None:
+        nominal_frequency = vibration_modes(model, goal, 1)[0][0]
+    kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
+    m = FlexibleArmModel(arm, geometric_stiffening=kind, modes=model.modes)
+    fine, _ = fine_model(m)
+    r = replay(fine, t, tau, start, goal, angles_at, hold=getattr(move, "replay_hold", 3.0))
+    return {"residual_vibration_m": r.residual_vibration if r.success else np.inf,
+            "frequency_ratio": vibration_modes(m, goal, 1)[0][0] / nominal_frequency,
+            "message": "" if r.success else r.message}
+
+
+def move_from_csv(model, path, what=None):
+    """The move of a CSV with columns t, theta1.., tau1.. (e.g. a plan.csv), as a result that
+    :func:`sensitivity` and :func:`replay_on` replay (torques linearly interpolated).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm the move was made for.
+    path : str or os.PathLike
+        The CSV file; t must start at 0 and increase.
+    what : str, optional
+        How the file is named in messages (default ``MOVE 'path'``).
+
+    Returns
+    -------
+    PlanResult
+        Kind ``"replayed"``, not verified.
+    """
+    what = what or f"MOVE {str(path)!r}"
+    n = model.n_joints
+    names = ["t"] + [f"theta{i}" for i in range(1, n + 1)] + [f"tau{i}" for i in range(1, n + 1)]
+    cols = read_columns(path, names, what=what, min_rows=2)
+    t = cols["t"]
+    if abs(t[0]) > 1e-12:
+        raise ModelInputError(f"{what}: t must start at 0 (starts at {t[0]:g})")
+    theta = np.column_stack([cols[f"theta{i}"] for i in range(1, n + 1)])
+    tau = np.column_stack([cols[f"tau{i}"] for i in range(1, n + 1)])
+    return move_from_profile(model, t, theta, tau, f"{path}")
+
+
+def move_from_profile(model, t, theta, tau, label="move"):
+    """A move given by its samples, as a result that :func:`replay_on` replays.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The arm the move was made for.
+    t : array_like (K,)
+        Times (s) from 0, increasing.
+    theta, tau : array_like (K, n_joints)
+        Joint angles (rad) and torques (N m).
+    label : str, optional
+        The move's message (its source).
+
+    Returns
+    -------
+    PlanResult
+        Kind ``"replayed"``, not verified.
+    """
+    t, theta, tau = np.asarray(t, float), np.asarray(theta, float), np.asarray(tau, float)
+    req = validate(model, theta[-1], theta[0], float(t[-1]), False, None, None, None, 100, 3,
+                   "radau")
+    x = np.zeros((t.size, model.nx))
+    x[:, model.joint_indices] = theta   # the planned angles (for the tracking error)
+    return PlanResult.from_profile(model, req, t, x, tau, "replayed", label, verify=False)
 
 
 def plot_sensitivity(curves, path=None, relative_to=None, against="value"):

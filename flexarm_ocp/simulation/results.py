@@ -236,6 +236,33 @@ class SimulationResult:
                 "energy_drift": self.energy_drift(), "success": self.success,
                 "message": self.message}
 
+    def report(self, model, driven):
+        """:meth:`summary` as ``flexarm simulate --json`` reports it: with ``status`` and the
+        model's ``stiffening``; ``energy_drift`` only where energy is conserved (no damping,
+        friction, torque or prescribed motion); None for a figure that is not finite.
+
+        Parameters
+        ----------
+        model : FlexibleArmModel
+            The model simulated.
+        driven : bool
+            Whether a torque or a joint motion drove the arm.
+
+        Returns
+        -------
+        dict
+        """
+        out = self.summary()
+        out["status"] = "success" if self.success else "failed"
+        out["stiffening"] = model.stiffening
+        undamped = all(l.damping == 0 and l.joint_friction == 0 for l in model.arm.links)
+        if driven or not undamped:
+            out["energy_drift"] = None
+        for key in ("energy_drift", "max_tip_deflection_m"):   # JSON has no NaN or infinity
+            if out[key] is not None and not np.isfinite(out[key]):
+                out[key] = None
+        return out
+
     # ------------------------------------------------------------------------------ I/O
     def to_csv(self, path):
         """Write the trajectory as CSV in the layout of docs/conventions.md §C4 (atomically).

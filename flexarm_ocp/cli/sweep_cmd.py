@@ -1,0 +1,111 @@
+"""``flexarm sweep``: run a study file's cases (Dask or serial) into a resumable results file."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from .common import UsageError, check_output_path, positive_int, print_json
+
+
+def add_parser(sub):
+    """Register the ``sweep`` subcommand.
+
+    Parameters
+    ----------
+    sub : argparse._SubParsersAction
+        The ``flexarm`` command's subparsers.
+    """
+    p = sub.add_parser("sweep", help="parameter sweep or Monte-Carlo study from a study file")
+    p.add_argument("study", metavar="STUDY.toml",
+                   help="study file: arm, task, [options], [vary] / [zip] / [sample]")
+    p.add_argument("--out", required=True, metavar="FILE.csv",
+                   help="results: one row per case (.csv, or .parquet with pyarrow); an "
+                        "existing file is resumed (its finished cases are skipped)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=positive_int("--workers"), metavar="N",
+                   help="worker processes of a local Dask cluster (default: the cores); "
+                        "1 runs the cases serially without Dask")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://host:8786")
+    p.add_argument("--fresh", action="store_true",
+                   help="start over: replace --out instead of resuming it")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="line over one varied quantity, heat map over two, histogram for "
+                        "Monte-Carlo")
+    p.add_argument("--figure", metavar="COLUMN",
+                   help="the column --plot shows (default: the task's headline figure)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.set_defaults(run=run)
+
+
+def _check_out(path):
+    """--out: .csv, or .parquet where pyarrow is installed; writable."""
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in (".csv", ".parquet"):
+        raise UsageError(f"--out {path!r} is not allowed: the file name must end with .csv "
+                         "or .parquet")
+    if suffix == ".parquet":
+        from ..studies.store import journal_path, parquet_available   # light: no numerics
+        if not parquet_available():
+            raise UsageError(f"--out {path!r}: Parquet output needs pyarrow: pip install "
+                             "pyarrow (or give --out FILE.csv)")
+        check_output_path(journal_path(path), "--out")
+    else:
+        check_output_path(path, "--out")
+
+
+class _Progress:
+    """The progress line: cases done of all, failed, estimated time left (at most one line a
+    second, and the last)."""
+
+    def __init__(self, quiet):
+        self.quiet, self.last = quiet, 0.0
+
+    def __call__(self, done, total, failed, errors, elapsed, left):
+        now = time.monotonic()
+        if self.quiet or (now - self.last < 1.0 and done < total):
+            return
+        self.last = now
+        print(f"flexarm sweep: {done}/{total} cases, {failed} failed, {errors} error; "
+              f"{_duration(elapsed)} elapsed, about {_duration(left)} left",
+              file=sys.stderr, flush=True)
+
+
+def _duration(s):
+    s = int(round(s))
+    return f"{s} s" if s < 60 else f"{s // 60} min {s % 60} s" if s < 3600 else \
+        f"{s // 3600} h {s % 3600 // 60} min"
+
+
+def run(args) -> int:
+    """Run the study and report.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        Exit status: 0 when every case ran (failed cases are rows, not errors).
+    """
+    from ..studies import load_study, sweep   # heavy (the model layer): imported when it runs
+    _check_out(args.out)
+    if args.plot:
+        check_output_path(args.plot, "--plot")
+    study = load_study(args.study)
+    res = sweep(study, out=args.out, workers=args.workers, scheduler=args.scheduler,
+                fresh=args.fresh, progress=_Progress(args.quiet), plot=args.plot,
+                figure=args.figure)
+    if args.json:
+        print_json(res.summary())
+    else:
+        print(f"{study.task} on {study.arm_label}: {len(res.rows)} cases ({res.resumed} "
+              f"resumed, {res.ran} run on {res.engine}): {res.count('ok')} ok, "
+              f"{res.count('failed')} failed, {res.count('error')} error in "
+              f"{res.wall_time:.1f} s; wrote {args.out}"
+              + (f" and {args.plot}" if args.plot else ""))
+    return 0

@@ -1,0 +1,354 @@
+"""The options each study task accepts, with the command line's names and value forms.
+
+A study file gives a task's options as ``flexarm CMD`` takes them (``goal = "90deg"``,
+``duration = 1.0``, ``no_verify = true``; a hyphen may replace an underscore).  Each option has a
+converter that checks one value and returns it in the form the library takes (angles in
+radians), raising :class:`~flexarm_ocp.core.errors.ModelInputError` with one line naming the
+option and what is allowed.  The converters are pure Python: a study is checked before any
+model is built.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+
+from ..core.errors import ModelInputError
+
+#: the integrators of the ``simulate`` task (the keys of simulation.integrators.METHODS)
+METHODS = ("adams", "cvodes", "idas", "radau", "radau5", "rk4", "rosenbrock")
+
+
+def _bad(name, value, allowed):
+    text = repr(value) if len(repr(value)) <= 60 else repr(value)[:57] + "..."
+    return ModelInputError(f"option {name} = {text} is not allowed: {allowed}")
+
+
+def _number(value):
+    """A float from a number or numeric text; None if it is neither."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(value.strip())
+        except ValueError:
+            return None
+    return None
+
+
+def angle(name, value):
+    """One angle: a number in radians or text with a ``deg`` / ``rad`` suffix (``"90deg"``).
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : float or str
+        The angle.
+
+    Returns
+    -------
+    float
+        Radians.
+    """
+    scale, text = 1.0, value
+    if isinstance(value, str):
+        text = value.strip().lower().replace(" ", "")
+        for suffix, factor in (("deg", math.pi / 180), ("°", math.pi / 180), ("rad", 1.0)):
+            if text.endswith(suffix):
+                text, scale = text[: -len(suffix)], factor
+                break
+    v = _number(text)
+    if v is None or not math.isfinite(v):
+        raise _bad(name, value, "give a finite angle in radians or with a 'deg' suffix, "
+                   "e.g. 1.57 or \"90deg\"")
+    return v * scale
+
+
+def angles(name, value):
+    """Joint angles: one angle, a list of them, or comma-separated text (``"90deg,-30deg"``).
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : float, str or list
+        The angles.
+
+    Returns
+    -------
+    list of float
+        Radians.
+    """
+    parts = value.split(",") if isinstance(value, str) else value
+    if not isinstance(parts, (list, tuple)):
+        parts = [parts]
+    if not parts:
+        raise _bad(name, value, "give one angle per joint, e.g. \"90deg\" or \"90deg,-30deg\"")
+    return [angle(name, p) for p in parts]
+
+
+def positive(name, value):
+    """A finite number > 0.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : float or str
+        The number.
+
+    Returns
+    -------
+    float
+    """
+    v = _number(value)
+    if v is None or not math.isfinite(v) or v <= 0:
+        raise _bad(name, value, "give a finite number > 0")
+    return v
+
+
+def count(name, value):
+    """An integer >= 1.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : int
+        The count (a float with an integer value is accepted: ranges give floats).
+
+    Returns
+    -------
+    int
+    """
+    v = _number(value)
+    if v is None or not math.isfinite(v) or v != int(v) or v < 1:
+        raise _bad(name, value, "give an integer >= 1")
+    return int(v)
+
+
+def flag(name, value):
+    """A boolean (``true`` / ``false``).
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : bool
+        The flag.
+
+    Returns
+    -------
+    bool
+    """
+    if not isinstance(value, bool):
+        raise _bad(name, value, "give true or false")
+    return value
+
+
+def numbers_list(name, value, minimum=None, allow_inf=False):
+    """One number or a list of them (one per joint); finite unless ``allow_inf``.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : float, str or list
+        The numbers (text may be comma-separated).
+    minimum : float, optional
+        Exclusive lower bound.
+    allow_inf : bool, optional
+        Accept ``inf`` ("no limit").
+
+    Returns
+    -------
+    list of float
+    """
+    parts = value.split(",") if isinstance(value, str) else value
+    parts = parts if isinstance(parts, (list, tuple)) else [parts]
+    vals = [_number(p) for p in parts]
+    if not vals or any(v is None or math.isnan(v) or (math.isinf(v) and not allow_inf)
+                       or (minimum is not None and v <= minimum) for v in vals):
+        what = ("numbers" if allow_inf else "finite numbers") + (
+            "" if minimum is None else f" > {minimum:g}")
+        raise _bad(name, value, f"give {what}: one, or one per joint")
+    return vals
+
+
+def stiffening(name, value):
+    """The model's stiffening: true (default), false, ``"exact"`` or ``"second-order"``.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : bool or str
+        The choice.
+
+    Returns
+    -------
+    bool or str
+    """
+    if isinstance(value, bool) or value in ("exact", "second-order"):
+        return value
+    raise _bad(name, value, "give true, false, \"exact\" or \"second-order\"")
+
+
+def choice(allowed):
+    """A converter accepting one of ``allowed`` (strings).
+
+    Parameters
+    ----------
+    allowed : sequence of str
+        The choices.
+
+    Returns
+    -------
+    callable
+        ``convert(name, value) -> str``.
+    """
+    def convert(name, value):
+        if value not in allowed:
+            raise _bad(name, value, "give one of " + ", ".join(allowed))
+        return value
+    return convert
+
+
+def text(name, value):
+    """A non-empty string (e.g. a file name).
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : str
+        The text.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(value, str) or not value.strip():
+        raise _bad(name, value, "give a non-empty string")
+    return value
+
+
+def duration(name, value):
+    """A duration in s (> 0), or ``"xF"``: F times the rigid minimum time of the move.
+
+    Parameters
+    ----------
+    name : str
+        Option name for the message.
+    value : float or str
+        Seconds, or a factor such as ``"x1.1"``.
+
+    Returns
+    -------
+    float or str
+    """
+    if isinstance(value, str) and value.strip()[:1] == "x":
+        f = _number(value.strip()[1:])
+        if f is None or not math.isfinite(f) or f <= 0:
+            raise _bad(name, value, "give seconds > 0, or \"xF\" (F > 0 times the rigid "
+                       "minimum time), e.g. \"x1.1\"")
+        return f"x{f!r}"
+    return positive(name, value)
+
+
+def _modes(name, value):
+    return None if value == 0 and not isinstance(value, bool) else count(name, value)
+
+
+def _torque_limit(name, value):
+    vals = numbers_list(name, value, minimum=0.0, allow_inf=True)
+    return vals[0] if len(vals) == 1 else vals
+
+
+#: options that build the model (as ``--elements``, ``--stiffening``, ``--modes``)
+MODEL_OPTIONS = {"elements": count, "stiffening": stiffening, "modes": _modes}   # 0: none
+
+_PLAN = {"goal": angles, "start": angles, "duration": duration, "free_time": flag,
+         "torque_limit": _torque_limit, "intervals": count, "degree": count,
+         "no_verify": flag, "baseline": choice(("zv", "zvd", "zvdd", "ei"))}
+
+#: task -> {option: converter}; the model options apply to every task
+TASK_OPTIONS = {
+    "modes": {"clamped": flag, "at": angles, "no_gravity": flag, "count": count},
+    "simulate": {"t_final": positive, "torque": lambda n, v: numbers_list(n, v),
+                 "theta0": angles, "output_dt": positive, "method": choice(METHODS),
+                 "rtol": positive, "step_size": positive, "compiled": flag},
+    "plan": _PLAN,
+    "sensitivity": {"move": text, "plan": None},   # ``plan``: a table of plan options
+}
+#: options a task needs
+REQUIRED = {"plan": ("goal",)}
+#: tasks whose cases may vary arm parameters only (the move is fixed)
+ARM_ONLY = ("sensitivity",)
+
+
+def normalize(name):
+    """An option's name with hyphens as underscores (``free-time`` → ``free_time``).
+
+    Parameters
+    ----------
+    name : str
+        The name as written.
+
+    Returns
+    -------
+    str
+    """
+    return name.strip().replace("-", "_")
+
+
+def accepted(task):
+    """The options a task accepts, sorted.
+
+    Parameters
+    ----------
+    task : str
+        Task name.
+
+    Returns
+    -------
+    list of str
+    """
+    return sorted(set(TASK_OPTIONS[task]) | set(MODEL_OPTIONS))
+
+
+def convert(task, name, value):
+    """Check one option value of a task and return it in the library's form.
+
+    Parameters
+    ----------
+    task : str
+        Task name (a key of :data:`TASK_OPTIONS`).
+    name : str
+        Option name (normalized).
+    value : object
+        The value from the study.
+
+    Returns
+    -------
+    object
+    """
+    if name in MODEL_OPTIONS:
+        return MODEL_OPTIONS[name](name, value)
+    if name == "plan" and task == "sensitivity":
+        if not isinstance(value, dict):
+            raise _bad(name, value, "give a table of plan options, e.g. "
+                       "plan = {goal = \"90deg\", duration = 1.0}")
+        out = {}
+        for k, v in value.items():
+            k = normalize(k)
+            if k not in _PLAN:
+                raise ModelInputError(f"option plan.{k} is not allowed: the plan options are "
+                                      + ", ".join(sorted(_PLAN)))
+            out[k] = _PLAN[k](f"plan.{k}", v)
+        if "goal" not in out:
+            raise ModelInputError("option plan has no goal: give e.g. plan = {goal = \"90deg\"}")
+        return out
+    return TASK_OPTIONS[task][name](name, value)

@@ -1,0 +1,217 @@
+"""Sweeps and Monte-Carlo studies (docs/studies.md, docs/validation.md §V26-§V28): the same rows
+on a local Dask cluster and serially, the figures of each row equal to the command line's
+``--json`` for the same case, resuming after a killed run, and the bad-input battery."""
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import flexarm_ocp as fa
+from flexarm_ocp.cli import main
+from flexarm_ocp.model.parameters import set_parameter
+from flexarm_ocp.studies.store import roundtrip
+from flexarm_ocp.studies.tasks import TIMINGS, flatten
+from battery import judge
+
+#: 12 cases of a cheap task; payload.mass = -0.01 fails the arm's validation (3 cases)
+SMALL = {"arm": "lab-rig", "task": "modes", "options": {"elements": 2, "count": 4},
+         "vary": {"payload.mass": [0.0, 0.01, -0.01, 0.02], "links[0].EI": "-10%:+10%:3"}}
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k not in TIMINGS} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return fa.sweep(SMALL, workers=1)
+
+
+def test_cluster_rows_equal_serial_rows(serial, tmp_path):
+    res = fa.sweep(SMALL, workers=2, out=str(tmp_path / "r.csv"))
+    assert res.engine == "local cluster of 2 processes"
+    assert len(serial.rows) == 12 and [r["case"] for r in res.rows] == list(range(12))
+    assert _strip(res.rows) == _strip(serial.rows)
+    assert [r["case_status"] for r in serial.rows].count("error") == 3
+    bad = [r for r in serial.rows if r["case_status"] == "error"]
+    assert all(r["payload.mass"] == -0.01 and "mass" in r["case_error"] for r in bad)
+    with open(tmp_path / "r.csv", newline="") as f:   # the file holds the same rows
+        assert len(list(csv.DictReader(f))) == 12
+
+
+def test_rows_equal_the_command_line_json(serial, tmp_path, capsys):
+    """Independent reference: 'flexarm modes ARM.toml --json' on the case's arm file."""
+    row = serial.rows[5]   # payload.mass 0.01, EI +10 %
+    arm = set_parameter(set_parameter(fa.load_arm("lab-rig"), "payload.mass", 0.01),
+                        "links[0].EI", row["links[0].EI"])
+    (tmp_path / "arm.toml").write_text(arm.to_toml())
+    assert main(["modes", str(tmp_path / "arm.toml"), "--elements", "2", "--count", "4",
+                 "--json"]) == 0
+    ref = roundtrip(flatten(json.loads(capsys.readouterr().out)))   # CSV cells: "" is None
+    ref.pop("arm")
+    assert ref and {k: row[k] for k in ref} == ref
+    assert row["links[0].EI"] == pytest.approx(1.1 * fa.load_arm("lab-rig").links[0].EI)
+
+
+def test_simulate_rows_equal_the_command_line_json(tmp_path, capsys):
+    res = fa.sweep({"arm": "lab-rig", "task": "simulate",
+                    "options": {"t_final": 0.05, "elements": 1},
+                    "vary": {"torque": [0.0, 0.2]}}, workers=1)
+    assert main(["simulate", "lab-rig", "--elements", "1", "--t-final", "0.05", "--torque",
+                 "0.2", "--out", str(tmp_path / "s.csv"), "--plot", "none", "--json"]) == 0
+    ref = roundtrip(flatten(json.loads(capsys.readouterr().out)))
+    row = res.rows[1]
+    for key in ("max_tip_deflection_m", "t_reached", "steps", "stiffening", "success"):
+        assert row[key] == ref[key], key
+    assert row["max_tip_deflection_m"] > 0 and res.rows[0]["case_status"] == "ok"
+
+
+def test_sensitivity_rows_equal_the_command_line_json(tmp_path, capsys):
+    """The study's replay of a plan.csv equals 'flexarm sensitivity plan.csv --json'."""
+    plan_csv = str(tmp_path / "plan.csv")
+    assert main(["plan", "lab-rig", "--goal", "90deg", "--duration", "1", "--elements", "1",
+                 "--intervals", "40", "--no-verify", "--out", plan_csv, "--json"]) == 0
+    capsys.readouterr()
+    assert main(["sensitivity", plan_csv, "--arm", "lab-rig", "--elements", "1", "--vary",
+                 "payload.mass=0.01,0.02", "--json"]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    res = fa.sweep({"arm": "lab-rig", "task": "sensitivity",
+                    "options": {"move": plan_csv, "elements": 1},
+                    "vary": {"payload.mass": [0.01, 0.02]}}, workers=1)
+    assert [r["residual_vibration_m"] for r in res.rows] == ref["residual_vibration_m"]
+    assert [r["frequency_ratio"] for r in res.rows] == ref["frequency_ratio"]
+    assert ref["residual_vibration_m"][1] > ref["residual_vibration_m"][0] > 1e-4
+
+
+def test_monte_carlo_draws_are_reproducible():
+    study = {"arm": "lab-rig", "task": "modes", "options": {"elements": 1},
+             "sample": {"samples": 50, "seed": 3,
+                        "payload.mass": {"distribution": "uniform", "low": 0, "high": 0.02},
+                        "links[0].EI": {"distribution": "lognormal", "median": "x1",
+                                        "sigma": 0.1}}}
+    a = fa.load_study(study)
+    from flexarm_ocp.studies.cases import expand
+    ca, cb = expand(a), expand(fa.load_study(study))
+    assert [c.inputs for c in ca] == [c.inputs for c in cb] and len(ca) == 50
+    m = np.array([c.inputs["payload.mass"] for c in ca])
+    ei = np.array([c.inputs["links[0].EI"] for c in ca])
+    assert 0 <= m.min() and m.max() <= 0.02 and 0.003 < m.mean() < 0.017
+    nominal = fa.load_arm("lab-rig").links[0].EI
+    assert abs(np.median(np.log(ei / nominal))) < 0.05   # median of the lognormal: nominal
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_resume_after_kill(tmp_path):
+    """A serial run killed (SIGKILL) after some rows keeps whole rows; the rerun runs only
+    the missing cases and the file ends sorted and complete."""
+    study = tmp_path / "s.toml"
+    study.write_text('arm = "lab-rig"\ntask = "simulate"\n[options]\nt_final = 3.0\n'
+                     'elements = 4\n[vary]\ntorque = "0:0.3:8"\n')
+    out = tmp_path / "r.csv"
+    cmd = [sys.executable, "-m", "flexarm_ocp", "sweep", str(study), "--out", str(out),
+           "--workers", "1", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 60
+    while time.time() < deadline and (not out.exists() or len(_rows(out)) < 3):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = _rows(out)
+    assert 3 <= len(before) < 8
+    done = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["resumed"] == len(before) and report["ran"] == 8 - len(before)
+    after = _rows(out)
+    assert [int(r["case"]) for r in after] == list(range(8))
+    assert {r["case_key"] for r in before} <= {r["case_key"] for r in after}
+    assert all(r["case_status"] == "ok" for r in after)
+    again = json.loads(subprocess.run(cmd + ["--json"], capture_output=True, text=True,
+                                      timeout=60).stdout)
+    assert again["ran"] == 0 and again["resumed"] == 8
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_the_cluster_keeps_rows(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text('arm = "lab-rig"\ntask = "simulate"\n[options]\nt_final = 3.0\n'
+                     'elements = 4\n[vary]\ntorque = "0:0.3:30"\n')
+    out = tmp_path / "r.csv"
+    cmd = [sys.executable, "-m", "flexarm_ocp", "sweep", str(study), "--out", str(out),
+           "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 90
+    while time.time() < deadline and (not out.exists() or len(_rows(out)) < 2):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    kept = _rows(out)
+    assert 2 <= len(kept) < 30 and [int(r["case"]) for r in kept] == sorted(
+        int(r["case"]) for r in kept)
+
+
+def test_without_dask_one_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    with pytest.raises(fa.FlexarmError, match="pip install distributed"):
+        fa.sweep(SMALL, workers=2)
+
+
+@pytest.mark.skipif(not __import__("importlib").util.find_spec("pyarrow"),
+                    reason="pyarrow not installed")
+def test_parquet_output(tmp_path):
+    import pyarrow.parquet as pq
+    fa.sweep(SMALL, workers=1, out=str(tmp_path / "r.parquet"))
+    assert pq.read_table(tmp_path / "r.parquet").num_rows == 12
+
+
+BAD = [
+    ("arm = \n", "not valid TOML"),
+    ('task = "modes"\n[vary]\n"payload.mass" = [0.0]\n', "'arm' is missing"),
+    ('arm = "lab-rig"\n[vary]\n"payload.mass" = [0.0]\n', "'task' is missing"),
+    ('arm = "lab-rig"\ntask = "fly"\n[vary]\n"payload.mass" = [0.0]\n', "task = 'fly'"),
+    ('arm = "lab-rig"\ntask = "modes"\n[vary]\n"payload.mas" = [0.0]\n', "payload.<mass|inertia>"),
+    ('arm = "lab-rig"\ntask = "modes"\n[vary]\n"links[3].EI" = [1.0]\n', "links[i]"),
+    ('arm = "lab-rig"\ntask = "plan"\n[options]\ngoal="1"\n[vary]\nduration = "0.6:1.2"\n',
+     "start:stop:count"),
+    ('arm = "lab-rig"\ntask = "modes"\n[vary]\n"payload.mass" = []\n', "empty list"),
+    ('arm = "lab-rig"\ntask = "modes"\n[zip]\n"payload.mass" = [0.0, 0.1]\n'
+     '"payload.inertia" = [0.0]\n', "unequal lengths"),
+    ('arm = "lab-rig"\ntask = "modes"\n[sample]\nsamples = 5\n'
+     '"payload.mass" = {distribution = "cauchy", low = 0, high = 1}\n', "uniform"),
+    ('arm = "lab-rig"\ntask = "modes"\n[sample]\nsamples = -3\n'
+     '"payload.mass" = {distribution = "uniform", low = 0, high = 1}\n', "samples = -3"),
+    ('arm = "lab-rig"\ntask = "modes"\n[options]\nduration = 1.0\n[vary]\n'
+     '"payload.mass" = [0.0]\n', "option 'duration' is not accepted by task modes"),
+    ('arm = "lab-rig"\ntask = "plan"\n[options]\ngoal = "90deg"\nduration = -1\n[vary]\n'
+     '"payload.mass" = [0.0]\n', "duration = -1"),
+    ('arm = "nowhere-rig"\ntask = "modes"\n[vary]\n"payload.mass" = [0.0]\n', "nowhere-rig"),
+]
+
+
+@pytest.mark.parametrize("text, says", BAD)
+def test_bad_study_battery(text, says, tmp_path, capsys):
+    (tmp_path / "study.toml").write_text(text)
+    judge(["sweep", "study.toml", "--out", "out.csv"], tmp_path, capsys, says=says)
+
+
+def test_bad_command_line_battery(tmp_path, capsys):
+    (tmp_path / "study.toml").write_text('arm = "lab-rig"\ntask = "modes"\n[vary]\n'
+                                         '"payload.mass" = [0.0]\n')
+    judge(["sweep", "study.toml", "--out", "out.txt"], tmp_path, capsys, says=(".csv",))
+    judge(["sweep", "missing.toml", "--out", "out.csv"], tmp_path, capsys,
+          says="does not exist")
+    judge(["sweep", "study.toml", "--out", "out.csv", "--workers", "0"], tmp_path, capsys,
+          says="--workers")
+    # out.csv exists and is not a sweep's output: resuming it is refused, the file untouched
+    judge(["sweep", "study.toml", "--out", "out.csv", "--workers", "1"], tmp_path, capsys,
+          says="--fresh")
