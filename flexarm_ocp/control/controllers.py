@@ -235,6 +235,20 @@ class SampledLQGController:
         self._u = self.tau_eq.copy()
         self.log_t, self.log_estimate, self.log_measurement = [], [], []
 
+    def filter_matrices(self):
+        """The filter's own matrices, in its internal coordinates z = T⁻¹ (x − x*), for code
+        that must run the same filter (e.g. generated C).
+
+        Returns
+        -------
+        dict
+            ``A, B, C, K`` (z-coordinate model and gain), ``W, V, P0`` (noise covariances and
+            initial covariance), ``Ti`` (T⁻¹) and ``measurement`` (the nonlinear output
+            function, or None for the linear one).
+        """
+        return {"A": self._A, "B": self._B, "C": self._C, "K": self._K, "W": self._W,
+                "V": self._V, "P0": self._P0, "Ti": self._Ti, "measurement": self._h}
+
     @property
     def estimate(self):
         """ndarray: the latest a-posteriori state estimate x̂ (x* before the first sample)."""

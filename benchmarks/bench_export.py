@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+"""Generated C code (fa.export_c, docs/validation.md §V30): compile time, C-versus-Python
+closed-loop difference over 2 s at 1 ms, the difference to simulate (CVODES), and the per-call
+costs measured in C by each export's own timing program (``<name>_bench``: best of several
+loops of 5e4 model steps and 1e6 controller steps, so no Python overhead is counted).
+
+Cases: every controller kind on the lab rig with 2 modes (and LQG, model on the seed arm
+'paper' and the two-link arm, 2 modes per link), the plan and its tracker on the lab rig with 2
+nodal elements (a tracker reads nodal states).  Usage: ``python benchmarks/bench_export.py``.
+"""
+import tempfile
+import time
+import warnings
+
+import numpy as np
+
+import flexarm_ocp as fa
+from _common import report
+
+
+def models():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {a: fa.FlexibleArmModel(a, modes=2) for a in ("lab-rig", "paper", "two-link")}
+
+
+def cases():
+    ms = models()
+    lab = ms["lab-rig"]
+    yield "lab-rig", "lqr", lab, lambda: fa.lqr(lab, control_period=1e-3,
+                                                  torque_rate_tolerance=None)
+    yield "lab-rig", "incremental", lab, lambda: fa.lqr(lab, control_period=1e-3)
+    for arm in ("lab-rig", "paper", "two-link"):
+        m = ms[arm]
+        yield arm, "lqg", m, lambda m=m: fa.lqg(m, control_period=1e-3)
+        yield arm, "model", m, lambda m=m: m
+    nodal = fa.FlexibleArmModel("lab-rig", elements=2)
+    plan = fa.plan(nodal, goal=np.pi / 2, duration=0.5, intervals=40, verify=False)
+    yield "lab-rig/2el", "plan", nodal, lambda: plan
+    yield "lab-rig/2el", "tracker", nodal, lambda: fa.plan_tracker(plan, control_period=1e-3)
+
+
+def main():
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for arm, kind, model, make in cases():
+            obj = make()
+            t0 = time.perf_counter()
+            res = fa.export_c(obj, f"{tmp}/{arm.replace('/', '_')}_{kind}", check=True,
+                              model=model, timing=True)
+            c = res.check
+            t = c.timing
+            rows.append({"arm": arm, "kind": kind, "nx": model.nx,
+                         "method": f"{res.method}x{res.substeps}",
+                         "export_s": time.perf_counter() - t0,
+                         "compile_s": c.compile_seconds,
+                         "c_minus_python": c.max_difference,
+                         "c_minus_simulate": c.simulate_difference,
+                         "model_step_us": t["model_step_us"],
+                         "step_us": t.get("controller_step_us", t.get("plan_sample_us")),
+                         "first_1000_us": t.get("controller_first_1000_us")})
+            print(f"  {arm} {kind}: done", flush=True)
+    cols = ["arm", "kind", "nx", "method", "export_s", "compile_s", "c_minus_python",
+            "c_minus_simulate", "model_step_us", "step_us", "first_1000_us"]
+    by = {(r["arm"], r["kind"]): r for r in rows}
+    lab_lqg, lab_trk = by[("lab-rig", "lqg")], by[("lab-rig/2el", "tracker")]
+    worst = max(r["c_minus_python"] for r in rows)
+    slowest = max(r["compile_s"] for r in rows)
+    model_two = by[("two-link", "model")]["model_step_us"]
+    targets = [
+        {"what": "C closed loop = Python closed loop, 2 s at 1 ms, every kind",
+         "target": "1e-10", "measured": f"{worst:.2g}", "met": worst < 1e-10},
+        {"what": "compile time (test + bench programs), 2 modes per link",
+         "target": "< 30 s", "measured": f"{slowest:.1f} s", "met": slowest < 30},
+        {"what": "LQG step, lab-rig 2 modes (steady / first 1000 samples with the Riccati "
+                 "recursion)", "target": "< 2 us",
+         "measured": f"{lab_lqg['step_us']:.3g} / {lab_lqg['first_1000_us']:.3g} us",
+         "met": max(lab_lqg["step_us"], lab_lqg["first_1000_us"]) < 2},
+        {"what": "plan tracker step, lab-rig", "target": "< 2 us",
+         "measured": f"{lab_trk['step_us']:.3g} us", "met": lab_trk["step_us"] < 2},
+        {"what": "model step, two-link 2 modes per link (Radau IIA)", "target": "< 10 us",
+         "measured": f"{model_two:.3g} us", "met": model_two < 10},
+    ]
+    report("export", rows, cols, targets)
+
+
+if __name__ == "__main__":
+    main()
