@@ -3,8 +3,10 @@ from __future__ import annotations
 
 import sys
 
-from .common import (add_model_options, build_model, check_output_path, number_list,
-                     parse_angles, positive_float, positive_int, print_json)
+import numpy as np
+
+from .common import (UsageError, add_model_options, build_model, check_output_path,
+                     number_list, parse_angles, positive_float, positive_int, print_json)
 
 
 def add_parser(sub, arm_argument):
@@ -36,6 +38,18 @@ def add_parser(sub, arm_argument):
                    help="also build the input-shaped move of the same duration (the rigid "
                         "quintic convolved with this shaper, tuned to the first mode at the "
                         "goal), replay it like the plan and print both (JSON key 'baseline')")
+    p.add_argument("--robust", type=_robust, metavar="PATH=LO:HI[,PATH=LO:HI]",
+                   help="plan one move robust to these parameter ranges, e.g. "
+                        "payload.mass=0:0.03,links[0].EI=-10%%:+10%% (JSON key 'robust')")
+    p.add_argument("--samples", type=positive_int("--samples"), metavar="K",
+                   help="model instances of --robust, the nominal included (default "
+                        "max(5, 2^d + 1))")
+    p.add_argument("--robust-mode", choices=("worst", "mean"), default="worst",
+                   help="weigh the worst (default) or the mean residual energy of --robust")
+    p.add_argument("--residual-tolerance", type=positive_float("--residual-tolerance"),
+                   metavar="M", help="with --robust: bound every instance's residual tip "
+                                     "vibration (m) instead; with --free-time the shortest "
+                                     "such move")
     p.add_argument("--no-verify", action="store_true",
                    help="skip the replay on the finer model and the rigid baseline")
     p.add_argument("--out", default="plan.csv", metavar="FILE.csv",
@@ -53,6 +67,21 @@ def _limits(text):
 
 
 _torque_limits = number_list("--torque-limit", "N m", minimum=0.0, allow_inf=True)
+
+
+def _robust(text):
+    """``--robust PATH=LO:HI[,PATH=LO:HI]`` → {path: (lo, hi)} (values parsed by the planner,
+    which knows the nominal ones: ``-10%``, ``x1.2`` or numbers)."""
+    out = {}
+    for item in text.split(","):
+        path, eq, rng = item.strip().partition("=")
+        lo, colon, hi = rng.partition(":")
+        if not (eq and colon and path and lo and hi):
+            raise UsageError(f"--robust {item.strip()!r} is not allowed: give PATH=LO:HI, e.g. "
+                             "payload.mass=0:0.03 or links[0].EI=-10%:+10%, several separated "
+                             "by commas")
+        out[path.strip()] = (lo.strip(), hi.strip())
+    return out
 
 
 def run(args) -> int:
@@ -82,11 +111,16 @@ def run(args) -> int:
 
         def stages(message):
             print(f"  {message}", file=sys.stderr)
+    if args.robust is None and (args.samples is not None
+                                or args.residual_tolerance is not None):
+        raise UsageError("--samples and --residual-tolerance need --robust PATH=LO:HI")
     duration = None if args.free_time else (args.duration or 1.0)
     p = plan(model, goal=args.goal, start=args.start, duration=duration,
              free_time=args.free_time, torque_limit=args.torque_limit,
              intervals=args.intervals, degree=args.degree, verify=not args.no_verify,
-             baseline=not args.no_verify, progress=progress, stages=stages)
+             baseline=not args.no_verify, progress=progress, stages=stages,
+             uncertainty=args.robust, samples=args.samples, robust=args.robust_mode,
+             residual_tolerance=args.residual_tolerance)
     shaped = _baseline(args, model, p, stages) if args.baseline and p.success else None
     if p.success:
         p.to_csv(args.out)
@@ -107,6 +141,11 @@ def run(args) -> int:
                   + (f" (rigid plan: {1e3 * p.rigid_residual_vibration:.4g} mm, "
                      f"{ratio:.0f}x more)" if ratio else "")
                   + f"; tracking {p.tracking_error:.2g} rad")
+        if p.robust is not None and p.robust.replayed is not None:
+            r = p.robust
+            print(f"robust over {r.box.describe()}: worst residual vibration "
+                  f"{1e3 * np.max(r.replayed):.4g} mm over {len(r.points)} instances "
+                  f"(predicted {1e3 * np.max(r.predicted):.4g} mm)")
         if shaped is not None:
             print(f"baseline: {shaped.message}"
                   + (f"; residual vibration {1e3 * shaped.residual_vibration:.4g} mm"

@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from .derivatives import constraint_jacobian, lagrangian_hessian, objective_gradient
+from .terminal import terminal_indices
 
 
 def collocation_matrices(degree, scheme):
@@ -133,6 +134,7 @@ class Layout:
     A: list = field(default_factory=list)   # N lists of d slices
     U: list = field(default_factory=list)   # N slices
     T: slice | None = None
+    S: slice | None = None                  # extra variables of a terminal term
 
 
 class Transcription:
@@ -146,10 +148,14 @@ class Transcription:
         Variable and residual scales.
     settings : Settings
         Grid and objective.
+    terminal : Terminal, optional
+        A cost and constraints on the final state and extra variables
+        (:mod:`flexarm_ocp.planning.terminal`).
     """
 
-    def __init__(self, system, scales, settings):
+    def __init__(self, system, scales, settings, terminal=None):
         self.system, self.scales, self.settings = system, scales, settings
+        self.terminal = terminal
         s = settings
         self.c, self.C, self.D, self.W = collocation_matrices(s.degree, s.scheme)
         nq, nu = system.nq, system.nu
@@ -215,7 +221,8 @@ class Transcription:
         s = self.settings
         N, d, nq, nu, nxs = s.intervals, s.degree, self.system.nq, self.system.nu, self.nxs
         n_int = nxs * d + nq * d + nu
-        n = (N + 1) * nxs + N * n_int + 1
+        n_s = self.terminal.n_s if self.terminal is not None else 0
+        n = (N + 1) * nxs + N * n_int + 1 + n_s
         w = ca.MX.sym("w", n)
         lay = Layout(n=n)
         k = 0
@@ -230,6 +237,7 @@ class Transcription:
             lay.U.append(slice(k, k + nu))
             k += nu
         lay.T = slice(k, k + 1)
+        lay.S = slice(k + 1, k + 1 + n_s)
         self.layout = lay
         self._interval = self._interval_function()
         F = self._interval.map(N)
@@ -244,6 +252,11 @@ class Transcription:
         J = ca.sum2(cost)
         self._time_cost_rate = s.w_time * self.scales.T / s.T_ref if s.free_time else 0.0
         J += self._time_cost_rate * T
+        self.ng_intervals = sum(v.numel() for v in g)
+        if self.terminal is not None:
+            cost_t, h_t = self.terminal.function(w[lay.X[N]], w[lay.S])
+            J += cost_t
+            g.append(h_t)
         self.w = w
         self.J = J
         self.g = ca.vertcat(*g)
@@ -261,7 +274,7 @@ class Transcription:
         if getattr(self, "_hessian", None) is None:
             self._hessian = lagrangian_hessian(self._interval, self.layout,
                                                self.settings.intervals, self.layout.n,
-                                               self.ng)
+                                               self.ng, self._terminal_part())
         return self._hessian
 
     def jacobian(self):
@@ -275,7 +288,7 @@ class Transcription:
         if getattr(self, "_jacobian", None) is None:
             self._jacobian = constraint_jacobian(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
-                ca.Function("g", [self.w], [self.g]))
+                ca.Function("g", [self.w], [self.g]), self._terminal_part())
         return self._jacobian
 
     def gradient(self):
@@ -289,8 +302,29 @@ class Transcription:
         if getattr(self, "_gradient", None) is None:
             self._gradient = objective_gradient(
                 self._interval, self.layout, self.settings.intervals, self.layout.n,
-                ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]))
+                ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]),
+                self._terminal_part())
         return self._gradient
+
+    def _terminal_part(self):
+        """(terminal, its global input indices, its first constraint row) or None."""
+        if self.terminal is None:
+            return None
+        return self.terminal, terminal_indices(self.layout), self.ng_intervals
+
+    def constraint_bounds(self):
+        """Lower and upper bounds of the constraint rows: zero for the collocation, dynamics
+        and continuity rows, the terminal term's own bounds for its rows.
+
+        Returns
+        -------
+        lbg, ubg : ndarray (ng,)
+        """
+        lbg, ubg = np.zeros(self.ng), np.zeros(self.ng)
+        if self.terminal is not None:
+            lbg[self.ng_intervals:] = self.terminal.h_lo
+            ubg[self.ng_intervals:] = self.terminal.h_hi
+        return lbg, ubg
 
     def solver(self, opts=None):
         """Create (once) the IPOPT solver of this NLP.
@@ -357,7 +391,8 @@ class Transcription:
         Returns
         -------
         dict
-            T, X (N+1, nxs), Xc (N, d, nxs), A (N, d, nq), U (N, nu), all physical.
+            T, X (N+1, nxs), Xc (N, d, nxs), A (N, d, nq), U (N, nu), all physical, and S:
+            the terminal term's extra variables (empty without one).
         """
         lay, s = self.layout, self.settings
         N, d, nq, nxs = s.intervals, s.degree, self.system.nq, self.nxs
@@ -369,9 +404,9 @@ class Transcription:
         uscale = self.scales.u if s.torque_state else self.scales.tau
         U = np.array([w[lay.U[i]] for i in range(N)]) * uscale
         T = float(w[lay.T][0]) * self.scales.T
-        return {"T": T, "X": X, "Xc": Xc, "A": A, "U": U}
+        return {"T": T, "X": X, "Xc": Xc, "A": A, "U": U, "S": w[lay.S].copy()}
 
-    def pack(self, T, X, Xc, A, U):
+    def pack(self, T, X, Xc, A, U, S=None):
         """Inverse of :meth:`unpack`: physical arrays to a scaled decision vector.
 
         Parameters
@@ -387,6 +422,8 @@ class Transcription:
         U : array_like (N, nu)
             Piecewise-constant control per interval: the torque rate (N m/s) with the torque
             as a state, else the torque (N m).
+        S : array_like (n_s,), optional
+            The terminal term's extra variables; default its ``s_guess``.
 
         Returns
         -------
@@ -405,6 +442,8 @@ class Transcription:
             w[lay.A[i]] = (A[i] / self.scales.a).ravel()
             w[lay.U[i]] = U[i] / uscale
         w[lay.T] = T / self.scales.T
+        if self.terminal is not None:
+            w[lay.S] = self.terminal.s_guess if S is None or np.size(S) == 0 else S
         return w
 
 

@@ -12,7 +12,9 @@ colours the global Hessian and evaluates the interval function's second derivati
 colour, which on these problems dominated the solve (0.2 s per Hessian for the two-link arm, 4
 elements, N = 100).  Here the interval's Hessian is one SX function, generated once, mapped
 over the N intervals, and its nonzeros are scattered into the global upper triangle by one
-sparse matrix product.
+sparse matrix product.  An optional terminal term (:mod:`.terminal`: a cost and constraint
+rows on the final state and a few extra variables) adds one more small block, differentiated
+the same way.
 """
 from __future__ import annotations
 
@@ -62,7 +64,26 @@ def _to_casadi(m):
                  m.data)
 
 
-def lagrangian_hessian(interval, layout, N, n, ng):
+def _terminal_local(terminal, what):
+    """The terminal term's local derivative as an SX function of (z_t, multipliers), with the
+    triplets of its nonzeros; ``what`` is "hessian", "jacobian" or "gradient"."""
+    term, idx, row0 = terminal
+    z, cost, h = term.symbols()
+    if what == "hessian":
+        lam_f, lam_h = ca.SX.sym("lam_f"), ca.SX.sym("lam_h", term.n_h)
+        D = ca.triu(ca.hessian(lam_f * cost + ca.dot(lam_h, h), z)[0])
+        args = [z, lam_f, lam_h]
+    elif what == "jacobian":
+        D = ca.jacobian(h, z)
+        args = [z]
+    else:
+        D = ca.gradient(cost, z)
+        args = [z]
+    r, c = (np.asarray(v, dtype=np.int64) for v in D.sparsity().get_triplet())
+    return ca.Function(f"terminal_{what}", args, [D.nz[:]]), r, c, idx, row0
+
+
+def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
     """The ``hess_lag`` function of ``casadi.nlpsol``: (x, p, lam_f, lam_g) → triu ∇²L.
 
     Parameters
@@ -75,6 +96,8 @@ def lagrangian_hessian(interval, layout, N, n, ng):
         Number of intervals.
     n, ng : int
         Number of variables and of constraints.
+    terminal : (Terminal, ndarray, int), optional
+        A terminal term, the global indices of its inputs and its first constraint row.
 
     Returns
     -------
@@ -98,6 +121,10 @@ def lagrangian_hessian(interval, layout, N, n, ng):
         r, c = idx[rows], idx[cols]
         R.append(np.minimum(r, c))
         C.append(np.maximum(r, c))
+    if terminal is not None:
+        t_fun, tr_, tc_, t_idx, t_row = _terminal_local(terminal, "hessian")
+        R.append(np.minimum(t_idx[tr_], t_idx[tc_]))
+        C.append(np.maximum(t_idx[tr_], t_idx[tc_]))
     R, C = np.concatenate(R), np.concatenate(C)
     glob = sp.csc_matrix((np.ones(R.size), (R, C)), shape=(n, n))
     glob.sum_duplicates()
@@ -116,14 +143,17 @@ def lagrangian_hessian(interval, layout, N, n, ng):
     nc, nd = g_col.numel(), g_dyn.numel()
     LC = ca.reshape(lg[:nc * N], nc, N)
     LD = ca.reshape(lg[nc * N:(nc + nd) * N], nd, N)
-    vals = local.map(N)(Z, ca.repmat(lf, 1, N), LC, LD)        # (nnz, N)
-    hval = ca.mtimes(S, ca.vec(vals))
+    vals = ca.vec(local.map(N)(Z, ca.repmat(lf, 1, N), LC, LD))    # (nnz N,)
+    if terminal is not None:
+        n_h = terminal[0].n_h
+        vals = ca.vertcat(vals, t_fun(x[t_idx.tolist()], lf, lg[t_row:t_row + n_h]))
+    hval = ca.mtimes(S, vals)
     out = ca.MX(sparsity, hval) if nnz else ca.MX(sparsity)
     return ca.Function("nlp_hess_l", [x, p, lf, lg], [out],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
-def constraint_jacobian(interval, layout, N, n, g_function):
+def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
     """The ``jac_g`` function of ``casadi.nlpsol``: (x, p) → (g, ∂g/∂x), assembled per interval.
 
     Rows of g: every interval's collocation rows, then every interval's dynamics rows, then
@@ -140,6 +170,9 @@ def constraint_jacobian(interval, layout, N, n, g_function):
         Number of intervals and of variables.
     g_function : casadi.Function
         x → g (the NLP's constraints).
+    terminal : (Terminal, ndarray, int), optional
+        A terminal term, the global indices of its inputs and its first constraint row
+        (its rows follow the continuity rows).
 
     Returns
     -------
@@ -151,7 +184,7 @@ def constraint_jacobian(interval, layout, N, n, g_function):
     r, c = (np.asarray(v) for v in J.sparsity().get_triplet())
     local = ca.Function("interval_jacobian", [z], [J.nz[:]])
     nc, nd, ne = g_col.numel(), g_dyn.numel(), x_end.numel()
-    ng = (nc + nd + ne) * N
+    ng = (nc + nd + ne) * N + (terminal[0].n_h if terminal is not None else 0)
     R, C = [], []
     for k in range(N):
         idx = interval_indices(layout, k)
@@ -163,20 +196,26 @@ def constraint_jacobian(interval, layout, N, n, g_function):
     eye_r = np.concatenate([(nc + nd) * N + k * ne + np.arange(ne) for k in range(N)])
     eye_c = np.concatenate([np.arange(layout.X[k + 1].start, layout.X[k + 1].stop)
                             for k in range(N)])
-    R = np.concatenate(R + [eye_r])
-    C = np.concatenate(C + [eye_c])
+    R, C = R + [eye_r], C + [eye_c]
+    if terminal is not None:
+        t_fun, tr_, tc_, t_idx, t_row = _terminal_local(terminal, "jacobian")
+        R.append(t_row + tr_)
+        C.append(t_idx[tc_])
+    R, C = np.concatenate(R), np.concatenate(C)
     m = sp.csc_matrix((np.arange(1, R.size + 1, dtype=float), (R, C)), shape=(ng, n))
     m.sort_indices()
     order = m.data.astype(np.int64) - 1          # which triplet each CSC nonzero is
     sparsity = ca.Sparsity(ng, n, m.indptr.tolist(), m.indices.tolist())
     x, p, Z = _nlp_inputs(layout, N, n)
     vals = ca.vertcat(ca.vec(local.map(N)(Z)), -ca.DM.ones(eye_r.size))
+    if terminal is not None:
+        vals = ca.vertcat(vals, t_fun(x[t_idx.tolist()]))
     jac = ca.MX(sparsity, vals[order.tolist()])
     return ca.Function("nlp_jac_g", [x, p], [g_function(x), jac], ["x", "p"],
                        ["g", "jac_g_x"])
 
 
-def objective_gradient(interval, layout, N, n, f_function):
+def objective_gradient(interval, layout, N, n, f_function, terminal=None):
     """The ``grad_f`` function of ``casadi.nlpsol``: (x, p) → (f, ∇f), assembled per interval
     (the cost is Σ_k J_k(z_k) plus a term linear in T, whose gradient ``f_function`` gives by
     difference: ∇f = Σ_k P_kᵀ ∇J_k + ∂(f − Σ_k J_k)/∂T e_T).
@@ -188,6 +227,8 @@ def objective_gradient(interval, layout, N, n, f_function):
     N, n : int
     f_function : casadi.Function
         x → (f, the linear-in-T part of f) of the NLP.
+    terminal : (Terminal, ndarray, int), optional
+        A terminal term and the global indices of its inputs.
 
     Returns
     -------
@@ -201,6 +242,11 @@ def objective_gradient(interval, layout, N, n, f_function):
     x, p, Z = _nlp_inputs(layout, N, n)
     f, dfdT = f_function(x)
     grad = ca.mtimes(S, ca.vec(local.map(N)(Z)))
+    if terminal is not None:
+        t_fun, tr_, _, t_idx, _ = _terminal_local(terminal, "gradient")
+        St = _to_casadi(sp.csc_matrix((np.ones(tr_.size), (t_idx[tr_], np.arange(tr_.size))),
+                                      shape=(n, tr_.size)))
+        grad = grad + ca.mtimes(St, t_fun(x[t_idx.tolist()]))
     e_T = np.zeros(n)
     e_T[layout.T.start] = 1.0
     return ca.Function("nlp_grad_f", [x, p], [f, grad + dfdT * ca.DM(e_T)], ["x", "p"],

@@ -15,6 +15,7 @@ Formulation (docs/formulation.md §F8; see :mod:`.collocation` for the transcrip
 from __future__ import annotations
 
 import contextvars
+import dataclasses
 import time
 import warnings
 
@@ -28,6 +29,8 @@ from .guess import flexible_guess, flexible_scales
 from .request import (DEFAULT_WEIGHTS, PlanInputError, check_duration_range, check_grid_size,
                       check_holding_torques, nlp_variables, validate)
 from .result import PlanResult
+from .robust import (ROBUST_ELASTIC_WEIGHT, ROBUST_FIRST_GUESS, finish_robust, robust_request,
+                     robust_solve)
 from .rigid import rigid_baseline, rigid_bound, rigid_minimum_time, rigid_solve
 from .solve import Bounds, solve
 from .systems import flexible_system, planning_model, resolved_modes, rigid_system
@@ -43,7 +46,8 @@ _NESTED = contextvars.ContextVar("flexarm_plan_nested", default=False)
 def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=None,
          torque_rate_limit=None, angle_limits=None, intervals=100, degree=3, scheme="radau",
          weights=None, warm_start=None, verify=True, baseline=True, progress=None,
-         max_iter=1000, replay_hold=3.0, plan_modes="auto", stages=None):
+         max_iter=1000, replay_hold=3.0, plan_modes="auto", stages=None, uncertainty=None,
+         samples=None, robust="worst", residual_tolerance=None):
     """Plan a rest-to-rest motion that leaves the tip still, and check it by a replay.
 
     Parameters
@@ -96,6 +100,27 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         ``stages(message)`` at the start of each long step (the flexible solve, the replays,
         the free-time steps), once the request has passed every check: one line each, for a
         progress display.
+    uncertainty : dict, optional
+        Plan a robust move (docs/formulation.md §F11): ``{parameter path: (low, high)}``, e.g.
+        ``{"payload.mass": (0.0, 0.05), "links[0].EI": ("-10%", "+10%")}``.  One torque
+        profile is designed on ``samples`` model instances at once (the nominal, then the
+        box's corners and Halton points), warm-started from the nominal plan; the nominal
+        keeps the terminal rest conditions and the objective adds ``weights["robust"]``
+        (default 1e4) times the worst (or mean) residual energy over the instances, relative
+        to the energy of the guess's quasi-static tip deflection; the elastic regulariser's
+        default weight becomes 2 (a move that excites little vibration along the way is
+        less sensitive between the instances; not with ``residual_tolerance``).  The result's ``robust``
+        holds each instance's predicted and replayed residual vibration.
+    samples : int, optional
+        Model instances K including the nominal, 2…33 (default max(5, 2^d + 1) for d
+        uncertain parameters).
+    robust : {"worst", "mean"}, optional
+        The residual energy weighed: the worst instance's (an epigraph variable) or the mean.
+    residual_tolerance : float, optional
+        Instead of weighing the residual energy, bound it on every instance so that the tip's
+        free vibration after the move stays within this amplitude (m); with ``free_time`` this
+        is the shortest robust move, solved from the nominal plan at ``duration`` (default 4×
+        the rigid-arm minimum time).
 
     Returns
     -------
@@ -132,6 +157,11 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     t_start = time.perf_counter()
     say = stages if stages is not None else _silent
     with interruptible():   # Ctrl-C stops IPOPT and the replays too (core/interrupt.py)
+        weights = dict(weights or {})
+        spec = None if uncertainty is None else robust_request(
+            model, uncertainty, samples, robust, residual_tolerance, weights.pop("robust", None))
+        if spec is not None and spec.tolerance is None and "elastic" not in weights:
+            weights["elastic"] = ROBUST_ELASTIC_WEIGHT
         req = validate(model, goal, start, duration, free_time, torque_limit,
                        torque_rate_limit, angle_limits, intervals, degree, scheme,
                        weights=weights, replay_hold=replay_hold)
@@ -140,14 +170,26 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         check_grid_size(req, _planned_coordinates(model, plan_modes, req), model.n_joints)
         T_min = _minimum_time(model, req)   # with torque limits, the first duration bound
         check_duration_range(model, req)
+        # a robust minimum-time plan starts from the nominal plan at the duration given
+        stage = req
+        if spec is not None and req.free_time:
+            if req.duration is None and T_min is None:
+                raise PlanInputError("a robust minimum-time plan without torque limits needs "
+                                     "duration= as its first guess")
+            stage = dataclasses.replace(req, free_time=False, duration=req.duration
+                                        or ROBUST_FIRST_GUESS * T_min)
         pre = None
-        if req.free_time and warm_start is None and T_min is not None:
+        if stage.free_time and warm_start is None and T_min is not None:
             say(f"fixed-duration first step at 2 x the rigid bound ({2 * T_min:.4g} s)")
             pre = _first_step(model, req, T_min, progress, max_iter, plan_modes)
             warm_start = pre
-        rigid = _rigid_guess(model, req, T_min)
-        out, pm, to_user, bounds = _solve_flexible(model, req, rigid, T_min, warm_start,
+        rigid = _rigid_guess(model, stage, T_min)
+        out, pm, to_user, bounds = _solve_flexible(model, stage, rigid, T_min, warm_start,
                                                    progress, max_iter, plan_modes, say)
+        report = None
+        if spec is not None and out.success:
+            out, report = robust_solve(model, pm, req, out, bounds, spec, progress, max_iter,
+                                       say, T_min)
         if pre is not None:  # the fixed-duration first step is part of the cost of this plan
             out.iterations += pre.iterations
             out.build_time += pre.build_time
@@ -155,6 +197,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         result = PlanResult.build(model, pm, to_user, req, out, T_min, bounds.constrained,
                                   verify=verify, baseline=baseline, total_start=t_start,
                                   stages=say)
+        if spec is not None:
+            finish_robust(result, report, verify, say)
         if result.success:
             rate = np.max(np.abs(result.x[:, model.nq + model.joint_indices]), initial=0.0)
             for msg in unstiffened_validity_messages(pm, rate):

@@ -10,11 +10,12 @@ import numpy as np
 from ..io.files import atomic_path
 from ..io.trajectory_csv import write_trajectory_csv
 from ..model.lagrangian import FlexibleArmModel
-from .collocation import collocation_matrices, lagrange_weights
+from .collocation import collocation_matrices
 from .plots import plot_plan
 from .request import Request
+from .sampling import plan_state
 from .rigid import rigid_baseline
-from .solve import Outcome
+from .solve import Outcome, failure_message
 from .verify import Replay, assess, fine_model, replay
 
 
@@ -136,6 +137,7 @@ class PlanResult:
     verification_model: FlexibleArmModel | None = None
     verification_note: str = ""
     shaper: object | None = None
+    robust: object | None = None    # a robust plan's RobustReport (planning/robust.py)
     # planning model, its map to the user's coordinates, the solve, the collocation points
     _pm: FlexibleArmModel | None = None
     _to_user: np.ndarray | None = None
@@ -198,7 +200,7 @@ class PlanResult:
                             f"({self.solve_time:.2f} s): duration {T:.4g} s, "
                             f"peak torque {np.max(np.abs(self.tau)):.4g} N m")
         else:
-            self.message = cls._failure_message(out, req, T_min)
+            self.message = failure_message(out, req, T_min)
         self._conclude(verify, baseline, stages, f"the plan converged in {self.iterations} "
                        "iterations on the planning model")
         self.total_time = time.perf_counter() - total_start
@@ -244,7 +246,7 @@ class PlanResult:
                    duration=float(t[-1]), t=t, x=np.asarray(x, float),
                    tau=np.asarray(tau, float), t_knots=t, tau_knots=np.asarray(tau, float),
                    model=model, request=req, weights=req.weights,
-                   replay_hold=float(req.replay_hold), _pm=model)
+                   replay_hold=float(req.replay_hold), _pm=model, _to_user=np.eye(model.nq))
         self._conclude(verify, baseline, stages, f"the {kind} move")
         self.total_time = time.perf_counter() - start
         return self
@@ -276,25 +278,6 @@ class PlanResult:
                          f"{duration:.4g} s (found in {search_time:.1f} s; "
                          "a local optimum, so a slightly shorter plan may exist)")
 
-    @staticmethod
-    def _failure_message(out, req, T_min):
-        st = out.status
-        hint = ""
-        if "Infeasible" in st or "Restoration" in st:
-            hint = "the motion is probably infeasible for the limits"
-            if T_min is not None and req.duration is not None:
-                hint += (f" (the rigid-arm minimum time is {T_min:.4g} s, and the flexible "
-                         "arm needs more: bringing its modes to rest takes time too; try a "
-                         "longer duration, or free time (--free-time) to find the flexible "
-                         "arm's minimum)")
-        elif "Maximum_Iterations" in st or "Maximum_CpuTime" in st:
-            hint = ("the solver ran out of iterations; try more intervals, a longer duration, "
-                    "--modes 2, or a warm start")
-        else:
-            hint = "try a longer duration, more intervals, or --modes 2"
-        return (f"planning failed: IPOPT returned {st} after {out.iterations} iterations "
-                f"(constraint violation {out.max_violation:.2g}); {hint}")
-
     def _user_state(self, Xq):
         nq = self._pm.nq
         q = Xq[:, :nq] @ self._to_user.T
@@ -304,22 +287,23 @@ class PlanResult:
     # --------------------------------------------------------------- sampling
     def _plan_state(self, times):
         """Planning-coordinate state (q, dq, τ) and acceleration at arbitrary times."""
-        sol = self._outcome.sol
-        T = self.duration
-        N = sol["X"].shape[0] - 1
-        h = T / N
-        times = np.clip(np.atleast_1d(np.asarray(times, float)), 0.0, T)
-        Xs, As = [], []
-        nq = self._pm.nq
-        for t in times:
-            k = min(int(t / h), N - 1)
-            s = (t - k * h) / h
-            L, dL = lagrange_weights(self._c, s)
-            pts = np.vstack([sol["X"][k], sol["Xc"][k]])
-            x = L @ pts
-            Xs.append(x)
-            As.append((dL @ pts)[nq:2 * nq] / h)
-        return np.array(Xs), np.array(As)
+        return plan_state(self, times)
+
+    def interpolation_table(self):
+        """What :meth:`sample` interpolates, for code that must sample the same way.
+
+        Returns
+        -------
+        dict or None
+            ``X`` (N+1, nx) and ``Xc`` (N, d, nx): planning-coordinate states (q, q̇, τ) at
+            the interval boundaries and collocation points, ``c`` the points (Lagrange basis
+            through c on each interval), ``to_user`` planning → user coordinates; None for a
+            move given by its profile (linear between ``t``).
+        """
+        if self._outcome is None:
+            return None
+        return {"X": self._outcome.sol["X"], "Xc": self._outcome.sol["Xc"], "c": self._c,
+                "nq": self._pm.nq, "to_user": self._to_user}
 
     def sample(self, times):
         """States and torques at any times, from the collocation polynomials.
@@ -428,7 +412,8 @@ class PlanResult:
                 "verification": (None if self.replay is None else
                                  self.verification_note or
                                  "replayed on twice the elements, stiffening "
-                                 f"{self.verification_model.stiffening}")}
+                                 f"{self.verification_model.stiffening}"),
+                **({} if self.robust is None else {"robust": self.robust.summary()})}
 
     def fine_grid(self, dt=None):
         """Times, states and torques sampled every ``dt`` (default T/1000).

@@ -147,6 +147,8 @@ def variable_bounds(tr, bounds):
     for sl in lay.U:
         lbx[sl], ubx[sl] = bounds.u_lo / us, bounds.u_hi / us
     lbx[lay.T], ubx[lay.T] = bounds.T[0] / tr.scales.T, bounds.T[1] / tr.scales.T
+    if tr.terminal is not None:
+        lbx[lay.S], ubx[lay.S] = tr.terminal.s_lo, tr.terminal.s_hi
     return lbx, ubx
 
 
@@ -177,8 +179,7 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
     t0 = time.perf_counter()
     lay = tr.layout
     lbx, ubx = variable_bounds(tr, bounds)
-    lbg = np.zeros(tr.ng)
-    ubg = np.zeros(tr.ng)
+    lbg, ubg = tr.constraint_bounds()
     w0 = np.clip(tr.pack(**guess), lbx, ubx)
     opts = {"ipopt.max_iter": int(max_iter)}
     cb = None
@@ -202,7 +203,7 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
     stats = solver.stats()
     w = np.array(res["x"]).ravel()
     g = np.array(res["g"]).ravel()
-    viol = float(np.max(np.abs(g), initial=0.0))
+    viol = float(np.max(np.maximum(lbg - g, g - ubg), initial=0.0))
     status = stats.get("return_status", "unknown")
     return Outcome(transcription=tr, w=w, lam_x=np.array(res["lam_x"]).ravel(),
                    lam_g=np.array(res["lam_g"]).ravel(), sol=tr.unpack(w),
@@ -210,3 +211,37 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
                    iterations=int(stats.get("iter_count", 0)),
                    build_time=build_time + (t1 - t0), solve_time=t2 - t1,
                    objective=float(res["f"]), max_violation=viol)
+
+
+def failure_message(out, req, T_min):
+    """One line on a failed solve: IPOPT's status and what to change.
+
+    Parameters
+    ----------
+    out : Outcome
+        The failed solve.
+    req : Request
+        The request (its duration).
+    T_min : float or None
+        The rigid-arm minimum time.
+
+    Returns
+    -------
+    str
+    """
+    st = out.status
+    hint = ""
+    if "Infeasible" in st or "Restoration" in st:
+        hint = "the motion is probably infeasible for the limits"
+        if T_min is not None and req.duration is not None:
+            hint += (f" (the rigid-arm minimum time is {T_min:.4g} s, and the flexible "
+                     "arm needs more: bringing its modes to rest takes time too; try a "
+                     "longer duration, or free time (--free-time) to find the flexible "
+                     "arm's minimum)")
+    elif "Maximum_Iterations" in st or "Maximum_CpuTime" in st:
+        hint = ("the solver ran out of iterations; try more intervals, a longer duration, "
+                "--modes 2, or a warm start")
+    else:
+        hint = "try a longer duration, more intervals, or --modes 2"
+    return (f"planning failed: IPOPT returned {st} after {out.iterations} iterations "
+            f"(constraint violation {out.max_violation:.2g}); {hint}")

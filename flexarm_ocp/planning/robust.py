@@ -1,0 +1,488 @@
+"""Robust plans: one torque profile designed on several instances of the arm at once
+(docs/formulation.md §F11).
+
+The K instances (the nominal arm and K − 1 points of the uncertainty box,
+:mod:`.uncertainty`) are stacked into one system: each has its own coordinates, rates and
+accelerations, in its own modal basis, and its own dynamics rows; they share the torque.  The
+collocation NLP of that system (:mod:`.collocation`) is block-diagonal across instances except
+for the torque columns, and its exact derivatives are still assembled interval by interval.
+The nominal instance keeps the plan's terminal rest conditions; every instance's residual
+energy at the end, about its own static equilibrium at the goal,
+
+    E_k = ½ Δq_kᵀ K_k Δq_k + ½ q̇_kᵀ M_k q̇_k,      Δq_k = q_k(T) − q*_k,
+
+(K_k the positive semidefinite part of the stiffness of the linearization at q*_k, M_k the
+mass matrix there) enters a terminal term (:mod:`.terminal`): the worst case through an
+epigraph variable s ≥ E_k / E_ref, or the mean; with a tolerance on the residual vibration
+instead, E_k ≤ a² / (2 c_kᵀ K_k⁻¹ c_k) for every k, which bounds the tip's free vibration
+about its static deflection by a (c_k: the tip deflection's gradient).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+import scipy.linalg as sla
+
+from ..core.interrupt import check as check_interrupt
+from ..model.lagrangian import FlexibleArmModel
+from .collocation import Scales, System, Transcription
+from .request import PlanInputError, check_grid_size
+from .solve import solve
+from .systems import flexible_system
+from .terminal import Terminal
+from .uncertainty import instance_arms, instance_points, parse_box
+from .verify import fine_model, replay
+
+#: weight of the worst-case (or mean) residual energy, per (E / E_ref), in the objective
+DEFAULT_ROBUST_WEIGHT = 1e4
+ROBUST_MODES = ("worst", "mean")
+#: default weight of the elastic regulariser in a robust plan (docs/formulation.md §F11): with
+#: the default 1e-3 the plan excites large vibrations that cancel at the instances only
+ROBUST_ELASTIC_WEIGHT = 2.0
+#: a robust minimum-time plan starts from the nominal plan at this many rigid minimum times
+#: (unless a duration is given as the first guess)
+ROBUST_FIRST_GUESS = 4.0
+
+
+@dataclass
+class RobustSpec:
+    """A validated robust-planning request: the box, the instances and the objective."""
+
+    box: object
+    points: np.ndarray
+    arms: list
+    mode: str
+    tolerance: float | None
+    weight: float
+
+
+def robust_request(model, uncertainty, samples=None, robust="worst", residual_tolerance=None,
+                   weight=None):
+    """Validate the robust part of a plan request (before any solve).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The nominal model.
+    uncertainty : dict
+        ``{parameter path: (low, high)}`` (:func:`.uncertainty.parse_box`).
+    samples : int, optional
+        Model instances K, the nominal included.
+    robust : {"worst", "mean"}
+        Which residual energy the objective weighs.
+    residual_tolerance : float, optional
+        Bound on every instance's residual tip vibration (m) instead of the objective term.
+    weight : float, optional
+        Weight of the robust term (default :data:`DEFAULT_ROBUST_WEIGHT`).
+
+    Returns
+    -------
+    RobustSpec
+    """
+    if robust not in ROBUST_MODES:
+        raise PlanInputError(f"robust = {robust!r} is not allowed: use 'worst' or 'mean'")
+    if residual_tolerance is not None and not (np.isfinite(residual_tolerance)
+                                               and residual_tolerance > 0):
+        raise PlanInputError(f"residual_tolerance = {residual_tolerance!r} is not allowed: "
+                             "give a positive tip vibration amplitude in metres")
+    w = DEFAULT_ROBUST_WEIGHT if weight is None else float(weight)
+    if not (np.isfinite(w) and w > 0):
+        raise PlanInputError(f"weights['robust'] = {weight!r} is not allowed: must be > 0")
+    box = parse_box(model.arm, uncertainty)
+    points = instance_points(box, samples)
+    return RobustSpec(box=box, points=points, arms=instance_arms(model.arm, box, points),
+                      mode=robust, tolerance=residual_tolerance, weight=w)
+
+
+@dataclass
+class RestData:
+    """An instance's static equilibrium at the goal and its linearization there."""
+
+    q_eq: np.ndarray
+    M: np.ndarray
+    K: np.ndarray
+    c: np.ndarray
+    omega: np.ndarray
+    phi: np.ndarray
+
+    def tip_flexibility(self) -> float:
+        """cᵀ K⁻¹ c over the elastic coordinates: static tip deflection per unit tip load.
+
+        Returns
+        -------
+        float
+        """
+        e = np.abs(self.c) > 0
+        Ke = self.K[np.ix_(e, e)]
+        return float(self.c[e] @ np.linalg.solve(Ke, self.c[e]))
+
+    def energy(self, q, dq) -> float:
+        """Residual energy E of a state (J).
+
+        Parameters
+        ----------
+        q, dq : ndarray (nq,)
+
+        Returns
+        -------
+        float
+        """
+        d = q - self.q_eq
+        return float(0.5 * d @ self.K @ d + 0.5 * dq @ self.M @ dq)
+
+    def amplitude(self, q, dq) -> float:
+        """Predicted peak tip vibration after the move: Σ_i |cᵀφ_i| A_i over the vibration
+        modes, A_i = (ξ_i² + (ξ̇_i/ω_i)²)^½ with ξ = Φᵀ M Δq (m).
+
+        Parameters
+        ----------
+        q, dq : ndarray (nq,)
+
+        Returns
+        -------
+        float
+        """
+        xi, dxi = self.phi.T @ self.M @ (q - self.q_eq), self.phi.T @ self.M @ dq
+        vib = self.omega > 1e-6 * max(np.max(self.omega, initial=0.0), 1e-300)
+        A = np.hypot(xi[vib], dxi[vib] / self.omega[vib])
+        return float(np.sum(np.abs(self.c @ self.phi[:, vib]) * A))
+
+
+def rest_data(pm, goal):
+    """:class:`RestData` of a planning model at the goal angles.
+
+    Parameters
+    ----------
+    pm : FlexibleArmModel
+        An instance's planning model (modal coordinates).
+    goal : ndarray (n_joints,)
+        Goal angles (rad).
+
+    Returns
+    -------
+    RestData
+    """
+    eq = pm.static_equilibrium(goal)
+    q = ca.SX.sym("q", pm.nq)
+    z = ca.DM.zeros(pm.nq)
+    r = pm.implicit_dynamics(ca.vertcat(q, z), z, ca.DM(eq.tau))
+    K = np.array(ca.Function("K", [q], [ca.jacobian(r, q)])(eq.q))
+    K = 0.5 * (K + K.T)
+    lam, V = np.linalg.eigh(K)
+    K = (V * np.maximum(lam, 0.0)) @ V.T        # positive semidefinite part
+    M = np.asarray(pm.mass_at(eq.q))
+    defl = pm.tip(ca.vertcat(q, z))[2]           # the tip's elastic deflection at rest
+    c = np.array(ca.Function("c", [q], [ca.gradient(defl, q)])(eq.q)).ravel()
+    w2, phi = sla.eigh(K, M)                    # M-normalised: Φᵀ M Φ = I
+    return RestData(q_eq=np.asarray(eq.q, float), M=M, K=K, c=c,
+                    omega=np.sqrt(np.maximum(w2, 0.0)), phi=phi)
+
+
+def instance_models(model, pm, spec):
+    """Planning models of every instance: the same kind of model and mode counts as ``pm``.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The user's model.
+    pm : FlexibleArmModel
+        The nominal planning model.
+    spec : RobustSpec
+
+    Returns
+    -------
+    list of FlexibleArmModel
+        Instance 0 is ``pm`` itself.
+    """
+    kind = {"off": False, "second-order": "second-order", "exact": "exact"}[pm.stiffening]
+    modes = pm.modes if pm.modes is not None else model.modes
+    return [pm] + [FlexibleArmModel(a, geometric_stiffening=kind, modes=modes)
+                   for a in spec.arms[1:]]
+
+
+def stacked_system(pms):
+    """The instances as one system sharing the torque.
+
+    Parameters
+    ----------
+    pms : list of FlexibleArmModel
+        Planning models with the same coordinate count.
+
+    Returns
+    -------
+    System
+        nq = K nq₁; residual (q, q̇, a, τ) → the instances' residuals stacked; tip: the
+        nominal instance's.
+    """
+    nq, nu, K = pms[0].nq, pms[0].n_joints, len(pms)
+    q, dq, a = (ca.SX.sym(n, K * nq) for n in ("q", "dq", "a"))
+    tau = ca.SX.sym("tau", nu)
+    parts, tip = [], None
+    for k, pm in enumerate(pms):
+        s = flexible_system(pm)
+        b = slice(k * nq, (k + 1) * nq)
+        parts.append(s.residual(q[b], dq[b], a[b], tau))
+        if k == 0:
+            tip = ca.Function("tip_deflection", [q], [s.tip(q[b])])
+    res = ca.Function("robust_residual", [q, dq, a, tau], [ca.vertcat(*parts)])
+    return System(nq=K * nq, nu=nu, residual=res, tip=tip)
+
+
+def _stack_state(X, K, nq):
+    """Nominal-layout states (…, 2 nq + nu) → stacked (…, 2 K nq + nu), every instance a copy."""
+    q, dq, tau = X[..., :nq], X[..., nq:2 * nq], X[..., 2 * nq:]
+    return np.concatenate([np.concatenate([q] * K, axis=-1),
+                           np.concatenate([dq] * K, axis=-1), tau], axis=-1)
+
+
+def _block_state(X, k, K, nq):
+    """Instance k's states (…, 2 nq + nu) out of stacked ones."""
+    n = K * nq
+    return np.concatenate([X[..., k * nq:(k + 1) * nq], X[..., n + k * nq:n + (k + 1) * nq],
+                           X[..., 2 * n:]], axis=-1)
+
+
+def _terminal(rests, scale, K, nq, spec, E_ref):
+    """The terminal term: worst / mean residual energy, or the tolerance rows."""
+    nxs = scale.size
+    XN, s = ca.SX.sym("XN", nxs), ca.SX.sym("s", 1 if spec.tolerance is None
+                                            and spec.mode == "worst" else 0)
+    x = XN * scale
+    n = K * nq
+    E = []
+    for k, r in enumerate(rests):
+        qk, dqk = x[k * nq:(k + 1) * nq], x[n + k * nq:n + (k + 1) * nq]
+        d = qk - r.q_eq
+        E.append((0.5 * ca.bilin(ca.DM(r.K), d, d) + 0.5 * ca.bilin(ca.DM(r.M), dqk, dqk))
+                 / E_ref)
+    E = ca.vertcat(*E)
+    if spec.tolerance is not None:
+        bound = np.array([spec.tolerance ** 2 / (2 * r.tip_flexibility()) / E_ref
+                          for r in rests])
+        f = ca.Function("terminal", [XN, s], [ca.SX(0), E])
+        return Terminal(f, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(K), bound)
+    if spec.mode == "mean":
+        f = ca.Function("terminal", [XN, s], [spec.weight * ca.sum1(E) / K, ca.SX(0, 1)])
+        return Terminal(f, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    f = ca.Function("terminal", [XN, s], [spec.weight * s, E - s])
+    return Terminal(f, np.zeros(1), np.full(1, np.inf), np.ones(1), np.full(K, -np.inf),
+                    np.zeros(K))
+
+
+def _stacked_bounds(bounds, pms, req, nq):
+    """The nominal plan's bounds for the stacked system: instance 0 keeps the terminal rest,
+    every instance starts at its own static equilibrium under the shared holding torque."""
+    K = len(pms)
+    n = K * nq
+    start_q = [bounds.start[:nq]] + [pm.static_equilibrium(req.start).q for pm in pms[1:]]
+    start = np.concatenate(start_q + [np.zeros(n), bounds.start[2 * nq:]])
+    end = {}
+    for i, v in bounds.end.items():
+        end[i if i < nq else (n + i - nq if i < 2 * nq else 2 * n + i - 2 * nq)] = v
+    lo = np.concatenate([np.tile(bounds.lo[:nq], K), np.tile(bounds.lo[nq:2 * nq], K),
+                         bounds.lo[2 * nq:]])
+    hi = np.concatenate([np.tile(bounds.hi[:nq], K), np.tile(bounds.hi[nq:2 * nq], K),
+                         bounds.hi[2 * nq:]])
+    return replace(bounds, start=start, end=end, lo=lo, hi=hi)
+
+
+def robust_solve(model, pm, req, nominal, bounds, spec, progress=None, max_iter=1000,
+                 say=None, T_min=None):
+    """Solve the robust plan, warm-started from the nominal one.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The user's model.
+    pm : FlexibleArmModel
+        Nominal planning model.
+    req : Request
+        The validated request.
+    nominal : Outcome
+        The nominal plan's solve (its grid, scales, settings and solution).
+    bounds : Bounds
+        The nominal plan's bounds.
+    spec : RobustSpec
+    progress : callable, optional
+        IPOPT iteration callback.
+    max_iter : int, optional
+        IPOPT iteration limit.
+    say : callable, optional
+        Stage report.
+    T_min : float, optional
+        The rigid-arm minimum time (the lower duration bound with free time).
+
+    Returns
+    -------
+    out : Outcome
+        The robust solve seen as a plan of the nominal instance (its states, the shared
+        torque), with the nominal solve's iterations and times added.
+    report : RobustReport
+    """
+    t0 = time.perf_counter()
+    pms = instance_models(model, pm, spec)
+    K, nq = len(pms), pm.nq
+    check_grid_size(req, K * nq, pm.n_joints)
+    if say is not None:
+        say(f"robust plan: {K} model instances ({spec.box.describe()}), "
+            f"{K * nq} coordinates")
+    tr0 = nominal.transcription
+    sc = tr0.scales
+    scales = Scales(q=np.tile(sc.q, K), dq=np.tile(sc.dq, K), a=np.tile(sc.a, K),
+                    tau=sc.tau, u=sc.u, residual=np.tile(sc.residual, K), T=sc.T)
+    st = replace(tr0.settings, elastic=np.concatenate(
+        [k * nq + np.asarray(p.elastic_indices, int) for k, p in enumerate(pms)]),
+        free_time=req.free_time, w_time=req.weights["time"])
+    if req.free_time:       # from the nominal plan at the duration given, then free
+        T0 = nominal.sol["T"]
+        bounds = replace(bounds, T=(0.5 * T_min if T_min else 0.05 * T0, 20 * T0))
+    rests = [rest_data(p, req.goal) for p in pms]
+    tip_ref = max(st.tip_ref, 1e-9)
+    E_ref = tip_ref ** 2 / (2 * rests[0].tip_flexibility())
+    check_interrupt()
+    scale = np.concatenate([scales.q, scales.dq, scales.tau])
+    tr = Transcription(stacked_system(pms), scales, st,
+                       _terminal(rests, scale, K, nq, spec, E_ref))
+    sol = nominal.sol
+    guess = dict(T=sol["T"], X=_stack_state(sol["X"], K, nq),
+                 Xc=_stack_state(sol["Xc"], K, nq), A=np.concatenate([sol["A"]] * K, axis=-1),
+                 U=sol["U"])
+    out = solve(tr, _stacked_bounds(bounds, pms, req, nq), guess, progress=progress,
+                max_iter=max_iter, build_time=time.perf_counter() - t0)
+    rs = out.sol
+    nom_sol = dict(T=rs["T"], X=_block_state(rs["X"], 0, K, nq),
+                   Xc=_block_state(rs["Xc"], 0, K, nq), A=rs["A"][..., :nq], U=rs["U"])
+    final = [_block_state(rs["X"][-1], k, K, nq) for k in range(K)]
+    report = RobustReport(
+        box=spec.box, points=spec.points, arms=spec.arms, mode=spec.mode,
+        tolerance=spec.tolerance, weight=spec.weight,
+        energy=np.array([r.energy(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
+        predicted=np.array([r.amplitude(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
+        iterations=out.iterations, solve_time=out.solve_time, build_time=out.build_time,
+        nominal_iterations=nominal.iterations, nominal_solve_time=nominal.solve_time,
+        nlp_variables=tr.layout.n, status=out.status)
+    nom = replace(out, transcription=tr0, w=tr0.pack(**nom_sol), sol={**nom_sol, "S": []},
+                  lam_x=nominal.lam_x, lam_g=nominal.lam_g,
+                  iterations=out.iterations + nominal.iterations,
+                  build_time=out.build_time + nominal.build_time,
+                  solve_time=out.solve_time + nominal.solve_time)
+    return nom, report
+
+
+def finish_robust(result, report, verify, stages=None):
+    """Mark a plan as robust, attach its report and replay it on every instance.
+
+    Parameters
+    ----------
+    result : PlanResult
+        The plan built from :func:`robust_solve`'s outcome.
+    report : RobustReport or None
+        None when the nominal plan failed and the robust one was not solved.
+    verify : bool
+        Replay on the instances' verification models (when the solve converged).
+    stages : callable, optional
+        Stage report.
+    """
+    result.kind = "robust plan"
+    result.robust = report
+    if report is None:
+        result.message += "; the nominal plan failed, so the robust plan was not solved"
+        return
+    if verify and result.converged:
+        report.replay_instances(result, stages)
+
+
+@dataclass(eq=False)
+class RobustReport:
+    """What a robust plan was designed for and how it does on every instance.
+
+    Attributes
+    ----------
+    box : Box
+        The uncertain parameters and their ranges.
+    points : ndarray (K, d)
+        Parameter values of the instances (row 0: the nominal).
+    mode : str
+        "worst" or "mean".
+    tolerance : float or None
+        Residual-vibration bound (m) the plan was constrained to, if any.
+    energy : ndarray (K,)
+        Predicted residual energy of each instance at the end of the move (J).
+    predicted : ndarray (K,)
+        Predicted peak residual tip vibration of each instance (m), from its planning model.
+    replayed : ndarray (K,) or None
+        Residual vibration of each instance's replay on twice the elements (m).
+    iterations, solve_time, build_time : int, float, float
+        The robust solve alone; ``nominal_*`` the nominal plan that warm-started it.
+    """
+
+    box: object
+    points: np.ndarray
+    arms: list
+    mode: str
+    tolerance: float | None
+    weight: float
+    energy: np.ndarray
+    predicted: np.ndarray
+    iterations: int
+    solve_time: float
+    build_time: float
+    nominal_iterations: int
+    nominal_solve_time: float
+    nlp_variables: int
+    status: str
+    replayed: np.ndarray | None = None
+    replay_messages: list = field(default_factory=list)
+
+    def replay_instances(self, plan, stages=None):
+        """Replay the plan's torques on every instance's verification model (twice the
+        elements, the same kind of stiffening); instance 0 is the plan's own replay.
+
+        Parameters
+        ----------
+        plan : PlanResult
+            The robust plan.
+        stages : callable, optional
+            Stage report.
+        """
+        if stages is not None:
+            stages(f"replaying the robust plan on {len(self.arms) - 1} more model instances")
+        kind = {"off": False, "second-order": True, "exact": "exact"}[plan.model.stiffening]
+        out, msgs = [plan.residual_vibration], [""]
+        start, goal = np.asarray(plan.request.start), np.asarray(plan.request.goal)
+        for arm in self.arms[1:]:
+            fine, _ = fine_model(FlexibleArmModel(arm, geometric_stiffening=kind,
+                                                  modes=plan.model.modes))
+            r = replay(fine, plan.t_knots, plan.tau_knots, start, goal, plan.angles_at,
+                       hold=plan.replay_hold)
+            out.append(r.residual_vibration if r.success else np.inf)
+            msgs.append("" if r.success else r.message)
+            check_interrupt()
+        self.replayed = np.array([np.inf if v is None else v for v in out], float)
+        self.replay_messages = msgs
+
+    def summary(self) -> dict:
+        """JSON-ready figures.
+
+        Returns
+        -------
+        dict
+        """
+        fin = lambda a: None if a is None else [float(v) if np.isfinite(v) else None
+                                                 for v in a]
+        worst = lambda a: None if a is None or not np.all(np.isfinite(a)) \
+            else float(np.max(a))
+        return {"parameters": {p: [float(a), float(b)] for p, a, b in
+                               zip(self.box.paths, self.box.lo, self.box.hi)},
+                "instances": [[float(v) for v in p] for p in self.points],
+                "mode": self.mode, "residual_tolerance_m": self.tolerance,
+                "predicted_residual_m": fin(self.predicted),
+                "replayed_residual_m": fin(self.replayed),
+                "worst_predicted_m": worst(self.predicted),
+                "worst_replayed_m": worst(self.replayed),
+                "robust_iterations": self.iterations, "robust_solve_time_s": self.solve_time,
+                "nominal_solve_time_s": self.nominal_solve_time,
+                "nlp_variables": self.nlp_variables, "robust_solver_status": self.status}
