@@ -17,7 +17,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ["startup", "model", "stiffening", "simulate", "linear", "plan", "shaping", "growth",
-         "plan_grid"]
+         "plan_grid", "export", "sweep"]
 
 
 def run(names):

@@ -45,6 +45,9 @@ _ORIGINS = {
     "shaper": ".shaping.shapers", "Shaper": ".shaping.shapers",
     "shaped_move": ".shaping.moves", "sensitivity": ".shaping.sensitivity",
     "plot_sensitivity": ".shaping.sensitivity",
+    "sweep": ".studies.sweep", "SweepResult": ".studies.sweep", "Study": ".studies.study",
+    "load_study": ".studies.study",
+    "export_c": ".deploy.export", "ExportResult": ".deploy.export",
 }
 
 __all__ = [
@@ -58,6 +61,8 @@ __all__ = [
     "plan", "PlanResult", "PlanInputError", "rigid_minimum_time",
     "plan_tracker", "PlanTracker", "state_map", "profiles",
     "shaper", "Shaper", "shaped_move", "sensitivity", "plot_sensitivity",
+    "sweep", "SweepResult", "Study", "load_study",
+    "export_c", "ExportResult",
 ]
 
 
