@@ -5,6 +5,7 @@ from scipy.integrate import quad, simpson
 
 import flexarm_ocp as fa
 from flexarm_ocp import Arm, Link, Payload
+from flexarm_ocp.core.errors import StiffeningNote
 from flexarm_ocp.model.lagrangian import FlexibleArmModel
 
 from helpers import integrate, relative_energy_drift
@@ -226,3 +227,23 @@ def test_default_model_is_stiffened_and_switches_to_exact_where_needed():
     assert hub.stiffening == "second-order" and hub.stiffening_note == ""
     assert FlexibleArmModel("lab-rig", elements=4).stiffening == "second-order"
     assert FlexibleArmModel("paper", geometric_stiffening=False).stiffening == "off"
+
+
+def test_default_switches_to_exact_where_a_fast_move_would_make_m_indefinite():
+    # the seed arm without gravity: no sag, but its second-order M is indefinite once a link
+    # bends by a few per cent, which a 90-degree move in 1 s does (docs/formulation.md §F4)
+    from flexarm_ocp.model.parameters import set_parameter
+    from flexarm_ocp.model.validity import mass_matrix_positive_when_bent
+    arm = set_parameter(fa.load_arm("paper"), "gravity", 0.0)
+    second = FlexibleArmModel(arm, geometric_stiffening="second-order")
+    assert not mass_matrix_positive_when_bent(second)
+    assert mass_matrix_positive_when_bent(second, fraction=0.02)
+    with pytest.warns(StiffeningNote, match="bent by 10 %"):
+        model = FlexibleArmModel(arm)
+    assert model.stiffening == "exact"
+    z = fa.shaped_move(model, np.pi / 2, kind="zvd", duration=1.0, verify=False,
+                       baseline=False)
+    res = fa.simulate(model, 1.0, torque=(z.t_knots, z.tau_knots), hold="linear")
+    assert res.success
+    # the horizontal presets keep the cheaper second-order form
+    assert FlexibleArmModel(fa.load_arm("lab-rig")).stiffening == "second-order"

@@ -53,7 +53,7 @@ from ..numerics.fastcall import FastFunction
 from .fem import link_matrices
 from .foreshortening import _block, _columns, _quadratic, _rows, exact_terms
 from .reduction import parse_modes, reduce_links
-from .validity import mass_matrix_positive_under_sag
+from .validity import mass_matrix_positive_under_sag, mass_matrix_positive_when_bent
 from .limits import check_model_size
 from .queries import ModelQueries
 
@@ -83,7 +83,8 @@ class FlexibleArmModel(ModelQueries):
         The foreshortening of inextensible links (centrifugal stiffening; docs/formulation.md
         §F4). True (default): the geometrically consistent model, kept to second order inside
         each link (consistent first-order theory, cheap); where that makes M(q) indefinite under
-        the arm's static sag (a link without hub inertia sagging far) the model switches to
+        the arm's static sag, or with a link bent by 10 % of its length (a link without hub
+        inertia; docs/formulation.md §F4), the model switches to
         'exact' by itself, says so once (a :class:`~flexarm_ocp.core.errors.StiffeningNote`
         warning, which the command line does not print: its reports name the stiffening) and
         records why in ``stiffening_note``. 'exact' also keeps the higher-order kinetic terms
@@ -168,14 +169,16 @@ class FlexibleArmModel(ModelQueries):
         self._build(geometric_stiffening == "exact", bool(geometric_stiffening))
         self.stiffening_note = ""
         auto = isinstance(geometric_stiffening, (bool, np.bool_)) and bool(geometric_stiffening)
-        if auto and not mass_matrix_positive_under_sag(self):
+        if auto and not (mass_matrix_positive_under_sag(self)
+                         and mass_matrix_positive_when_bent(self)):
             # the second-order foreshortening is not well posed here (docs/formulation.md §F4)
             check_model_size(self.nq, True, arm.name, switched=True)
             self._build(True, True)
             self.stiffening_note = (
                 "the second-order stiffened model has an indefinite mass matrix under this "
-                "arm's static sag (a link with little hub inertia sagging far): using the exact "
-                "inextensible kinematics (geometric_stiffening='exact') instead")
+                "arm's static sag or with a link bent by 10 % of its length (a link with little "
+                "hub inertia): using the exact inextensible kinematics "
+                "(geometric_stiffening='exact') instead")
             warnings.warn(f"{arm.name}: {self.stiffening_note}", StiffeningNote, stacklevel=2)
 
     def _build(self, exact, stiffened):

@@ -13,6 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .reduction import clamped_link_modes, outboard_load
+
+#: tip deflection, as a fraction of the link's length, up to which the second-order model's
+#: mass matrix must stay positive definite for the default to keep it: a fast move bends a link
+#: this far (the seed arm without gravity, 90° in 1 s: 5 %; its second-order M is indefinite
+#: from 4 %)
+BENT_FRACTION = 0.1
+
 __all__ = ["RATE_FRACTION", "SAG_FRACTION", "linear_sag", "sag_ratio",
            "first_clamped_frequency", "mass_matrix_positive_under_sag",
            "unstiffened_validity_messages"]
@@ -116,6 +124,35 @@ def mass_matrix_positive_under_sag(model, factors=(1.0, 2.0)):
             np.linalg.cholesky(0.5 * (M + M.T))
         except np.linalg.LinAlgError:
             return False
+    return True
+
+
+def mass_matrix_positive_when_bent(model, fraction=BENT_FRACTION):
+    """Whether M(q) is positive definite with each link bent, in its first clamped mode, to a
+    tip deflection of ± ``fraction`` of its length (the rest of the arm straight).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    fraction : float, optional
+        Tip deflection over link length.
+
+    Returns
+    -------
+    bool
+    """
+    for i, (sl, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
+        _, phi = clamped_link_modes(lm, outboard_load(model.arm, i), count=1)
+        shape = phi[:, 0] / (np.asarray(lm.tip_w, float) @ phi[:, 0])   # unit tip deflection
+        for sign in (1.0, -1.0):
+            q = np.zeros(model.nq)
+            q[sl] = sign * fraction * link.length * shape
+            M = model.mass_at(q)
+            try:
+                np.linalg.cholesky(0.5 * (M + M.T))
+            except np.linalg.LinAlgError:
+                return False
     return True
 
 
