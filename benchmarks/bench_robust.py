@@ -8,10 +8,10 @@ robust answer), a 90° move with the payload uncertain in [0, 0.5 × the arm's o
 * the robust plan (worst case over K = 5 instances) at the same duration;
 * the robust minimum-time plan (K = 9) whose instances stay under ZVD's worst case;
 
-each replayed open loop on twice the elements on a grid of 33 payloads (the worst over the grid
-is reported, not only at the instances).  Also the robust plan's solve time against the nominal
-plan's (both without verification), and how the robust plan's own prediction per instance
-agrees with its replay.
+each replayed open loop on twice the elements on a grid of payloads (33 on the lab rig, 17 on the
+seed arm; the worst over the grid is reported, not only at the instances).  Also the robust
+plan's solve time against the nominal plan's (both without verification), and how the robust
+plan's own prediction per instance agrees with its replay.
 
 Targets: robust worst ≤ ½ ZVD's worst at ZVD's duration; the robust minimum-time move shorter
 than ZVD's with a worst case no larger; K = 5 in under 10× the nominal plan's time; predicted
@@ -28,7 +28,9 @@ from _common import report
 import flexarm_ocp as fa
 from flexarm_ocp.model.parameters import set_parameter
 
-CASES = {"lab-rig": ("lab-rig", {}, 1.0), "seed (horizontal)": ("paper", {"gravity": 0.0}, 1.0)}
+#: arm: (preset, parameter changes, ZVD move duration in s, payloads replayed)
+CASES = {"lab-rig": ("lab-rig", {}, 1.0, 33),
+         "seed (horizontal)": ("paper", {"gravity": 0.0}, 1.0, 17)}
 
 
 def arm_mass(arm):
@@ -43,14 +45,14 @@ def timed(fn):
 
 def main(quick=False):
     rows, targets = [], []
-    for label, (preset, changes, T) in list(CASES.items())[:1 if quick else None]:
+    for label, (preset, changes, T, count) in list(CASES.items())[:1 if quick else None]:
         arm = fa.load_arm(preset)
         for path, value in changes.items():
             arm = set_parameter(arm, path, value)
         model = fa.FlexibleArmModel(arm)
         hi = 0.5 * arm_mass(arm)
         box = {"payload.mass": (0.0, hi)}
-        grid = list(np.linspace(0.0, hi, 33))
+        grid = list(np.linspace(0.0, hi, count))
         goal = np.pi / 2
         moves = {}
         for kind in ("zvd", "ei"):
@@ -100,9 +102,10 @@ def main(quick=False):
 
 
 def _row(label, kind, mv, s, wall):
+    nominal = np.nan if mv.residual_vibration is None else 1e3 * mv.residual_vibration
     return {"arm": label, "move": kind, "duration_s": mv.duration,
             "peak_torque_nm": float(np.max(np.abs(mv.tau_knots))),
-            "nominal_mm": 1e3 * mv.residual_vibration, "worst_mm": 1e3 * s.worst(),
+            "nominal_mm": nominal, "worst_mm": 1e3 * s.worst(),
             "payload_max_kg": float(s.values[-1]), "wall_s": wall, "success": bool(mv.success)}
 
 

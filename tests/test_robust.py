@@ -14,7 +14,8 @@ from flexarm_ocp.core.errors import ArmConfigError
 from flexarm_ocp.model.parameters import set_parameter
 from flexarm_ocp.planning.collocation import Scales, Settings, Transcription
 from flexarm_ocp.planning.request import PlanInputError
-from flexarm_ocp.planning.robust import RobustSpec, _terminal, rest_data, stacked_system
+from flexarm_ocp.planning.rest import rest_data
+from flexarm_ocp.planning.robust import RobustSpec, _terminal, stacked_system
 from flexarm_ocp.planning.systems import flexible_system
 from flexarm_ocp.planning.uncertainty import instance_points, parse_box
 
@@ -119,7 +120,9 @@ def test_stacked_residual_is_each_instance_residual(rig):
 
 
 def test_residual_energy_and_amplitude_of_one_mode_are_the_closed_forms(rig):
-    pm = fa.FlexibleArmModel(rig.arm, modes=[3])
+    arm = set_parameter(set_parameter(rig.arm, "links[0].damping", 0.0),
+                        "links[0].joint_friction", 0.0)
+    pm = fa.FlexibleArmModel(arm, modes=[3])
     r = rest_data(pm, np.array([0.3]))
     i = int(np.argmax(r.omega > 1e-6 * r.omega.max()))      # first vibration mode
     phi, om = r.phi[:, i], r.omega[i]
@@ -131,6 +134,8 @@ def test_residual_energy_and_amplitude_of_one_mode_are_the_closed_forms(rig):
     # (F11.3): the energy bound on the tip's free vibration is never below the modal peak
     bound = np.sqrt(2 * r.energy(q, 0 * q) * r.tip_flexibility())
     assert bound >= r.amplitude(q, 0 * q) * (1 - 1e-12)
+    # the free response's peak: undamped, the modal amplitude (sampled every 1 ms)
+    assert r.peak_after(q, 0 * q, 1.0) == pytest.approx(abs(r.c @ phi) * xi, rel=2e-3)
     # a free hub: turning the whole arm stores no energy, spinning it does
     j = pm.joint_indices
     turn = r.q_eq.copy()

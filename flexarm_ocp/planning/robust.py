@@ -24,12 +24,12 @@ from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
-import scipy.linalg as sla
 
 from ..core.interrupt import check as check_interrupt
 from ..model.lagrangian import FlexibleArmModel
 from .collocation import Scales, System, Transcription
 from .request import PlanInputError, check_grid_size
+from .rest import rest_data
 from .solve import solve
 from .systems import flexible_system
 from .terminal import Terminal
@@ -95,90 +95,6 @@ def robust_request(model, uncertainty, samples=None, robust="worst", residual_to
     points = instance_points(box, samples)
     return RobustSpec(box=box, points=points, arms=instance_arms(model.arm, box, points),
                       mode=robust, tolerance=residual_tolerance, weight=w)
-
-
-@dataclass
-class RestData:
-    """An instance's static equilibrium at the goal and its linearization there."""
-
-    q_eq: np.ndarray
-    M: np.ndarray
-    K: np.ndarray
-    c: np.ndarray
-    omega: np.ndarray
-    phi: np.ndarray
-
-    def tip_flexibility(self) -> float:
-        """cᵀ K⁻¹ c over the elastic coordinates: static tip deflection per unit tip load.
-
-        Returns
-        -------
-        float
-        """
-        e = np.abs(self.c) > 0
-        Ke = self.K[np.ix_(e, e)]
-        return float(self.c[e] @ np.linalg.solve(Ke, self.c[e]))
-
-    def energy(self, q, dq) -> float:
-        """Residual energy E of a state (J).
-
-        Parameters
-        ----------
-        q, dq : ndarray (nq,)
-
-        Returns
-        -------
-        float
-        """
-        d = q - self.q_eq
-        return float(0.5 * d @ self.K @ d + 0.5 * dq @ self.M @ dq)
-
-    def amplitude(self, q, dq) -> float:
-        """Predicted peak tip vibration after the move: Σ_i |cᵀφ_i| A_i over the vibration
-        modes, A_i = (ξ_i² + (ξ̇_i/ω_i)²)^½ with ξ = Φᵀ M Δq (m).
-
-        Parameters
-        ----------
-        q, dq : ndarray (nq,)
-
-        Returns
-        -------
-        float
-        """
-        xi, dxi = self.phi.T @ self.M @ (q - self.q_eq), self.phi.T @ self.M @ dq
-        vib = self.omega > 1e-6 * max(np.max(self.omega, initial=0.0), 1e-300)
-        A = np.hypot(xi[vib], dxi[vib] / self.omega[vib])
-        return float(np.sum(np.abs(self.c @ self.phi[:, vib]) * A))
-
-
-def rest_data(pm, goal):
-    """:class:`RestData` of a planning model at the goal angles.
-
-    Parameters
-    ----------
-    pm : FlexibleArmModel
-        An instance's planning model (modal coordinates).
-    goal : ndarray (n_joints,)
-        Goal angles (rad).
-
-    Returns
-    -------
-    RestData
-    """
-    eq = pm.static_equilibrium(goal)
-    q = ca.SX.sym("q", pm.nq)
-    z = ca.DM.zeros(pm.nq)
-    r = pm.implicit_dynamics(ca.vertcat(q, z), z, ca.DM(eq.tau))
-    K = np.array(ca.Function("K", [q], [ca.jacobian(r, q)])(eq.q))
-    K = 0.5 * (K + K.T)
-    lam, V = np.linalg.eigh(K)
-    K = (V * np.maximum(lam, 0.0)) @ V.T        # positive semidefinite part
-    M = np.asarray(pm.mass_at(eq.q))
-    defl = pm.tip(ca.vertcat(q, z))[2]           # the tip's elastic deflection at rest
-    c = np.array(ca.Function("c", [q], [ca.gradient(defl, q)])(eq.q)).ravel()
-    w2, phi = sla.eigh(K, M)                    # M-normalised: Φᵀ M Φ = I
-    return RestData(q_eq=np.asarray(eq.q, float), M=M, K=K, c=c,
-                    omega=np.sqrt(np.maximum(w2, 0.0)), phi=phi)
 
 
 def instance_models(model, pm, spec):
@@ -360,7 +276,8 @@ def robust_solve(model, pm, req, nominal, bounds, spec, progress=None, max_iter=
         box=spec.box, points=spec.points, arms=spec.arms, mode=spec.mode,
         tolerance=spec.tolerance, weight=spec.weight,
         energy=np.array([r.energy(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
-        predicted=np.array([r.amplitude(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
+        predicted=np.array([r.peak_after(x[:nq], x[nq:2 * nq], req.replay_hold)
+                            for r, x in zip(rests, final)]),
         iterations=out.iterations, solve_time=out.solve_time, build_time=out.build_time,
         nominal_iterations=nominal.iterations, nominal_solve_time=nominal.solve_time,
         nlp_variables=tr.layout.n, status=out.status)
@@ -412,7 +329,8 @@ class RobustReport:
     energy : ndarray (K,)
         Predicted residual energy of each instance at the end of the move (J).
     predicted : ndarray (K,)
-        Predicted peak residual tip vibration of each instance (m), from its planning model.
+        Predicted peak residual tip vibration of each instance (m): the linearized free
+        response of its planning model from its final state, over the replay's hold.
     replayed : ndarray (K,) or None
         Residual vibration of each instance's replay on twice the elements (m).
     iterations, solve_time, build_time : int, float, float
