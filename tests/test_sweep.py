@@ -71,6 +71,24 @@ def test_simulate_rows_equal_the_command_line_json(tmp_path, capsys):
     assert row["max_tip_deflection_m"] > 0 and res.rows[0]["case_status"] == "ok"
 
 
+def test_robust_plan_rows_equal_the_command_line_json(tmp_path, capsys):
+    """A study of robust plans (the CLI's --robust as a study option) gives the CLI's figures."""
+    res = fa.sweep({"arm": "lab-rig", "task": "plan",
+                    "options": {"goal": "90deg", "intervals": 40, "no_verify": True,
+                                "robust": "payload.mass=0:0.02", "samples": 3},
+                    "vary": {"duration": [1.0]}}, workers=1)
+    assert main(["plan", "lab-rig", "--goal", "90deg", "--duration", "1", "--intervals", "40",
+                 "--no-verify", "--robust", "payload.mass=0:0.02", "--samples", "3",
+                 "--out", str(tmp_path / "p.csv"), "--json"]) == 0
+    ref = roundtrip(flatten(json.loads(capsys.readouterr().out)))
+    row = res.rows[0]
+    assert row["kind"] == "robust plan" and row["case_status"] == "ok"
+    for i in range(3):
+        key = f"robust.predicted_residual_m[{i}]"
+        assert row[key] == pytest.approx(ref[key], rel=1e-6, abs=1e-12), key
+    assert row["robust.worst_predicted_m"] > 0
+
+
 def test_sensitivity_rows_equal_the_command_line_json(tmp_path, capsys):
     """The study's replay of a plan.csv equals 'flexarm sensitivity plan.csv --json'."""
     plan_csv = str(tmp_path / "plan.csv")

@@ -267,12 +267,35 @@ def _torque_limit(name, value):
     return vals[0] if len(vals) == 1 else vals
 
 
+def _robust(name, value):
+    """``robust``: ``{path = [lo, hi]}`` or the command line's ``"PATH=LO:HI,PATH=LO:HI"``;
+    the bounds are checked against the arm by the planner (numbers, ``"-10%"``, ``"x1.2"``)."""
+    allowed = ("give {path = [low, high]} or \"PATH=LO:HI[,PATH=LO:HI]\", e.g. "
+               "\"payload.mass=0:0.03\"")
+    if isinstance(value, str):
+        out = {}
+        for item in value.split(","):
+            path, eq, rng = item.strip().partition("=")
+            lo, colon, hi = rng.partition(":")
+            if not (eq and colon and path.strip() and lo.strip() and hi.strip()):
+                raise _bad(name, value, allowed)
+            out[path.strip()] = (lo.strip(), hi.strip())
+        return out
+    if isinstance(value, dict) and value and all(
+            isinstance(k, str) and isinstance(v, (list, tuple)) and len(v) == 2
+            for k, v in value.items()):
+        return {k: tuple(v) for k, v in value.items()}
+    raise _bad(name, value, allowed)
+
+
 #: options that build the model (as ``--elements``, ``--stiffening``, ``--modes``)
 MODEL_OPTIONS = {"elements": count, "stiffening": stiffening, "modes": _modes}   # 0: none
 
 _PLAN = {"goal": angles, "start": angles, "duration": duration, "free_time": flag,
          "torque_limit": _torque_limit, "intervals": count, "degree": count,
-         "no_verify": flag, "baseline": choice(("zv", "zvd", "zvdd", "ei"))}
+         "no_verify": flag, "baseline": choice(("zv", "zvd", "zvdd", "ei")),
+         "robust": _robust, "samples": count, "robust_mode": choice(("worst", "mean")),
+         "residual_tolerance": positive}
 
 #: task -> {option: converter}; the model options apply to every task
 TASK_OPTIONS = {

@@ -243,7 +243,10 @@ def plan_move(model, o):
     p = plan(model, goal=o["goal"], start=o.get("start"),
              duration=None if free else T, free_time=free,
              torque_limit=o.get("torque_limit"), intervals=o.get("intervals", 100),
-             degree=o.get("degree", 3), verify=verify, baseline=verify)
+             degree=o.get("degree", 3), verify=verify, baseline=verify,
+             uncertainty=o.get("robust"), samples=o.get("samples"),
+             robust=o.get("robust_mode", "worst"),
+             residual_tolerance=o.get("residual_tolerance"))
     summary = p.summary()
     if o.get("baseline") and p.success:
         from ..shaping import shaped_move   # the shaping layer: only for a baseline
