@@ -1,0 +1,143 @@
+"""Model predictive control: per-step solve time in the closed loop, and MPC against the
+clipped LQR (docs/validation.md §V32).
+
+Each case runs ``fa.simulate`` on the full finite-element model with geometric stiffening
+(not the prediction model) for 3 s from a 30° offset, T = 2 ms, horizon 50, the default
+prediction model (2 clamped modes per link where that does not cause spillover; the paper arm
+needs 7), with the torque limit and a tip-deflection bound active.  The per-step time is the
+wall time of each controller call (state projection, QP build-up, solve, bookkeeping) on
+this shared machine; ``same_work_p99_ms`` repeats one sample's identical work 500 times, so
+its spread is the machine's scheduling jitter, not the solver's.  Targets (own): linear MPC
+median < 1 ms, NMPC-RTI median < 5 ms, 99th percentile of both < the control period; MPC
+keeps the deflection bound (1 % allowance for the plant/prediction mismatch) that the clipped
+LQR violates, and settles no later.  NMPC on
+the paper arm (7-mode prediction model, 7 RK4 substeps per period) takes seconds per step:
+only a few samples are timed, no closed loop.
+Run: ``python benchmarks/bench_mpc.py [--quick]`` (quick: lab-rig only).
+"""
+import sys
+import warnings
+
+import numpy as np
+
+import flexarm_ocp as fa
+from _common import report
+
+T = 2e-3
+#: arm: (torque limit N m, deflection bound m, MPC angle tolerance deg)
+CASES = {"lab-rig": (0.05, 6e-3, 1.0), "paper": (30.0, 17e-3, 0.7)}
+
+
+def closed_loop(model, eq, x0, ctrl, t_final):
+    r = fa.simulate(model, t_final, x0=x0, controller=ctrl, control_period=T)
+    return r, fa.step_metrics(r, model, eq)
+
+
+def measure(arm, kind, t_final=3.0):
+    tl, bound, at = CASES[arm]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = fa.FlexibleArmModel(arm)
+    eq = model.static_equilibrium([0.0])
+    x0 = model.static_equilibrium([np.radians(30)]).x
+    ctrl = fa.mpc(model, eq, kind=kind, torque_limit=tl, deflection_limit=bound,
+                  angle_tolerance=np.radians(at))
+    r, m = closed_loop(model, eq, x0, ctrl, t_final)
+    st = np.asarray(ctrl.step_times[1:])              # the first call builds caches
+    u = np.abs(np.asarray(ctrl.log_u)).max()
+    # the machine's own jitter: the same sample (same state, held torque, warm start) again
+    # and again, identical work each time
+    x_mid = r.x[np.searchsorted(r.t, 0.1)]
+    same = []
+    for _ in range(500):
+        ctrl.reset()
+        ctrl(0.0, x_mid)
+        same.append(ctrl.step_times[-1])
+    return {"arm": arm, "kind": kind, "modes": ctrl.prediction_model.modes[0],
+            "success": bool(r.success), "failures": ctrl.failures,
+            "median_ms": float(np.median(st)) * 1e3,
+            "p99_ms": float(np.percentile(st, 99)) * 1e3, "max_ms": float(st.max()) * 1e3,
+            "same_work_median_ms": float(np.median(same)) * 1e3,
+            "same_work_p99_ms": float(np.percentile(same, 99)) * 1e3,
+            "settling_s": m["settling_time_s"], "peak_defl_mm": m["peak_tip_deflection_m"] * 1e3,
+            "bound_mm": bound * 1e3, "peak_torque": float(u), "torque_limit": tl}
+
+
+def nmpc_samples(arm, samples=5):
+    """Per-step time of NMPC-RTI over a few samples at the offset state only (the paper arm's
+    7-mode prediction model makes a step take seconds: no closed loop)."""
+    tl, bound, at = CASES[arm]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = fa.FlexibleArmModel(arm)
+    eq = model.static_equilibrium([0.0])
+    x0 = model.static_equilibrium([np.radians(30)]).x
+    ctrl = fa.mpc(model, eq, kind="nmpc", torque_limit=tl, deflection_limit=bound,
+                  angle_tolerance=np.radians(at))
+    for k in range(samples):
+        ctrl(k * T, x0)
+    st = np.asarray(ctrl.step_times)
+    return {"arm": arm, "kind": f"nmpc ({samples} samples, open loop)",
+            "modes": ctrl.prediction_model.modes[0], "success": None,
+            "failures": ctrl.failures, "median_ms": float(np.median(st)) * 1e3,
+            "p99_ms": None, "max_ms": float(st.max()) * 1e3, "bound_mm": bound * 1e3,
+            "torque_limit": tl}
+
+
+def clipped_lqr(arm, t_final=3.0):
+    tl, bound, _ = CASES[arm]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model = fa.FlexibleArmModel(arm)
+    eq = model.static_equilibrium([0.0])
+    x0 = model.static_equilibrium([np.radians(30)]).x
+    ref = fa.lqr(model, eq, control_period=T)
+    ref.controller.limits = np.array([tl])
+    r, m = closed_loop(model, eq, x0, ref.controller, t_final)
+    return {"arm": arm, "kind": "clipped LQR", "modes": None, "success": bool(r.success),
+            "settling_s": m["settling_time_s"], "peak_defl_mm": m["peak_tip_deflection_m"] * 1e3,
+            "bound_mm": bound * 1e3, "peak_torque": float(np.abs(np.asarray(r.tau)).max()),
+            "torque_limit": tl}
+
+
+def main(quick=False):
+    arms = ["lab-rig"] if quick else ["lab-rig", "paper"]
+    rows = []
+    for arm in arms:
+        rows += [measure(arm, "linear")]
+        rows += [measure(arm, "nmpc") if arm == "lab-rig" else nmpc_samples(arm)]
+        rows += [clipped_lqr(arm)]
+    by = {(r["arm"], r["kind"]): r for r in rows}
+    lab_lin, lab_nmpc = by[("lab-rig", "linear")], by[("lab-rig", "nmpc")]
+    targets = [
+        {"what": "linear MPC per-step median, lab-rig, N=50, T=2 ms", "target": "< 1 ms",
+         "measured": f"{lab_lin['median_ms']:.3f} ms", "met": lab_lin["median_ms"] < 1.0},
+        {"what": "NMPC-RTI per-step median, lab-rig, N=50, T=2 ms", "target": "< 5 ms",
+         "measured": f"{lab_nmpc['median_ms']:.3f} ms", "met": lab_nmpc["median_ms"] < 5.0},
+        {"what": "99th percentile per step, linear and NMPC, lab-rig", "target": "< 2 ms",
+         "measured": f"{lab_lin['p99_ms']:.3f} / {lab_nmpc['p99_ms']:.3f} ms",
+         "met": max(lab_lin["p99_ms"], lab_nmpc["p99_ms"]) < 2.0},
+    ]
+    for arm in arms:
+        lq = by[(arm, "clipped LQR")]
+        for kind in ("linear", "nmpc") if arm == "lab-rig" else ("linear",):
+            r = by[(arm, kind)]
+            ok = (r["success"] and r["peak_defl_mm"] <= 1.01 * r["bound_mm"]
+                  and lq["peak_defl_mm"] > r["bound_mm"]
+                  and r["peak_torque"] <= r["torque_limit"] * (1 + 1e-9)
+                  and r["settling_s"] is not None and lq["settling_s"] is not None
+                  and r["settling_s"] <= lq["settling_s"])
+            targets.append({
+                "what": f"{arm} {kind} MPC vs clipped LQR from 30deg: deflection bound kept "
+                        "(LQR violates it), torque limit kept, settles no later",
+                "target": "all", "met": bool(ok),
+                "measured": f"defl {r['peak_defl_mm']:.3f} vs {lq['peak_defl_mm']:.3f} mm "
+                            f"(bound {r['bound_mm']:.3g}), settling {r['settling_s']} vs "
+                            f"{lq['settling_s']} s"})
+    return report("mpc", rows, ["arm", "kind", "modes", "success", "median_ms", "p99_ms",
+                                "max_ms", "same_work_p99_ms", "settling_s", "peak_defl_mm", "bound_mm",
+                                "peak_torque", "torque_limit"], targets)
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv)
