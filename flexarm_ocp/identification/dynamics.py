@@ -1,0 +1,167 @@
+"""The arm's implicit dynamics as a function of the parameters to fit (docs/formulation.md
+§F13.1).
+
+In nodal finite-element coordinates the kinematics depend on the lengths only, so the kinetic
+and gravity energies are linear in every mass-type parameter (ρ_i, hub inertias and masses,
+payload mass and inertia) and the elastic, damping and friction forces are linear in EI_i,
+d_i·EI_i and c_i:
+
+    r(x, a; p) = r₀(x, a) + Σ_j (p_j − p₀_j) ∂r/∂p_j + (EI − EI₀) K̂ w + (d·EI − d₀·EI₀) K̂ ẇ
+                 + (c − c₀) θ̇,
+
+where r₀ is the model's own residual M a + f at the starting values p₀ and ∂r/∂p_j, exact
+because of the linearity, is the difference of two models' residuals (one with p_j changed).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..core.errors import ModelInputError
+from ..model.lagrangian import FlexibleArmModel
+from ..model.parameters import get_parameter, set_parameter
+from .fitparams import arm_with
+
+
+class ParametricDynamics:
+    """r(q, q̇, a, p) = M(q; p) a + f(q, q̇; p) with the fitted physical parameters symbolic.
+
+    Parameters
+    ----------
+    arm : Arm
+        The arm (values of the parameters not fitted).
+    params : list of FitParameter
+        The parameters to fit; the sensor ones are ignored here.
+    stiffening : bool, 'exact' or 'second-order', optional
+        As :class:`~flexarm_ocp.model.lagrangian.FlexibleArmModel`; resolved once at the
+        starting values and kept for every parameter value.
+    modes : int or None, optional
+        Galerkin-project each link's nodal coordinates on its first ``modes`` clamped (loaded)
+        modes at the starting values, a basis kept fixed while the parameters change (so the
+        dynamics stay linear in them); None keeps every nodal coordinate.  The element modes
+        far above the measured band are then left out: their initial states are not observable
+        from the data and would make the fit ill-conditioned (docs/formulation.md §F13.3).
+
+    Attributes
+    ----------
+    model : FlexibleArmModel
+        The nodal model at the starting values (geometry, outputs, names).
+    q, v, a, p : casadi.SX
+        Symbols: coordinates (joint angles and modal amplitudes, or nodal values), rates,
+        accelerations, the fitted parameter values (all of ``params``, sensor ones included,
+        in order).
+    T : ndarray (model.nq, nq)
+        Nodal coordinates = T @ q.
+    nq : int
+        Number of coordinates.
+    joint_indices : ndarray of int
+        Position of each joint angle in q.
+    elastic_slices : list of slice
+        Each link's coordinates in q.
+    residual : casadi.SX
+        r(q, q̇, a, p) (without the joint torques).
+    """
+
+    def __init__(self, arm, params, stiffening=True, modes=3):
+        base_arm = arm_with(arm, params, [p.initial for p in params])
+        self.model = model = FlexibleArmModel(base_arm, geometric_stiffening=stiffening)
+        if model.modes is not None:
+            raise ModelInputError("identification needs the nodal model: give no modes")
+        mode = {"off": False}.get(model.stiffening, model.stiffening)
+        nq = model.nq
+        self.q, self.v, self.a = (ca.SX.sym(n, nq) for n in ("q", "v", "a"))
+        self.p = ca.SX.sym("p", len(params))
+        x = ca.vertcat(self.q, self.v)
+        zero = ca.DM.zeros(model.n_joints)
+        r0 = model.implicit_dynamics(x, self.a, zero)
+        r = r0
+        for j, par in enumerate(params):
+            if par.kind != "mass":
+                continue
+            delta = par.initial
+            other = FlexibleArmModel(set_parameter(base_arm, par.path, 2 * delta),
+                                     geometric_stiffening=mode)
+            r = r + (self.p[j] - par.initial) / delta * (
+                other.implicit_dynamics(x, self.a, zero) - r0)
+        r = r + self._forces(base_arm, params)
+        self.params = params
+        self._reduce(base_arm, r, modes, mode)
+
+    def _reduce(self, base_arm, r, modes, mode):
+        """Project r on a fixed modal basis per link (or keep the nodal coordinates)."""
+        model = self.model
+        if modes is None:
+            self.T = np.eye(model.nq)
+            self.nq, self.residual = model.nq, r
+            self.joint_indices = np.array(model.joint_indices)
+            self.elastic_slices = list(model.elastic_slices)
+            return
+        k = [min(int(modes), lm.n_dof) for lm in model.links]
+        red = FlexibleArmModel(base_arm, geometric_stiffening=mode, modes=k)
+        T = np.zeros((model.nq, red.nq))
+        for i, (lm, sl, sr) in enumerate(zip(red.links, model.elastic_slices,
+                                             red.elastic_slices)):
+            T[model.joint_indices[i], red.joint_indices[i]] = 1.0
+            T[sl, sr] = lm.basis
+        q, v, a = (ca.SX.sym(n, red.nq) for n in ("eta", "deta", "ddeta"))
+        Td = ca.DM(T)
+        r = ca.substitute([r], [self.q, self.v, self.a],
+                          [ca.mtimes(Td, q), ca.mtimes(Td, v), ca.mtimes(Td, a)])[0]
+        self.residual = ca.mtimes(Td.T, r)
+        self.q, self.v, self.a, self.T, self.nq = q, v, a, T, red.nq
+        self.joint_indices = np.array(red.joint_indices)
+        self.elastic_slices = list(red.elastic_slices)
+
+    def _forces(self, arm, params):
+        """The change of the elastic, damping and friction forces from the starting values."""
+        model, nq = self.model, self.model.nq
+        out = ca.SX.zeros(nq)
+        for i, link in enumerate(arm.links):
+            s = model.elastic_slices[i]
+            Khat = model.links[i].K / link.EI
+            EI0, d0, c0 = link.EI, link.damping, link.joint_friction
+            EI, d, c = EI0, d0, c0
+            for j, par in enumerate(params):
+                if par.kind == "force" and par.index == i:
+                    if par.field == "EI":
+                        EI = self.p[j]
+                    elif par.field == "damping":
+                        d = self.p[j]
+                    else:
+                        c = self.p[j]
+            w, dw = self.q[s], self.v[s]
+            el = (EI - EI0) * ca.mtimes(ca.DM(Khat), w) + (d * EI - d0 * EI0) * ca.mtimes(
+                ca.DM(Khat), dw)
+            k = int(model.joint_indices[i])
+            out[s] = out[s] + el
+            out[k] = out[k] + (c - c0) * self.v[k]
+        return out
+
+    def function(self):
+        """casadi.Function (q, v, a, p) -> r.
+
+        Returns
+        -------
+        casadi.Function
+        """
+        return ca.Function("parametric_residual", [self.q, self.v, self.a, self.p],
+                           [self.residual], ["q", "v", "a", "p"], ["r"])
+
+
+def nominal_values(arm, params):
+    """The arm's own values of the physical parameters (for reports).
+
+    Parameters
+    ----------
+    arm : Arm
+        The arm.
+    params : list of FitParameter
+        The parameters.
+
+    Returns
+    -------
+    ndarray
+        NaN for sensor parameters.
+    """
+    return np.array([get_parameter(arm, p.path) if p.kind != "sensor" else np.nan
+                     for p in params])
