@@ -174,8 +174,10 @@ def test_robust_plan_replays_as_predicted_and_beats_zvd_over_the_box(rig):
                 samples=5, baseline=False)
     assert p.success, p.message
     rob = p.robust
-    big = rob.replayed >= 0.2 * np.max(rob.replayed)
-    assert np.all(np.abs(rob.predicted[big] - rob.replayed[big]) <= 0.2 * rob.replayed[big])
+    # the nominal ends at rest by constraint (its replay is the plan's own verification)
+    pred, repl = rob.predicted[1:], rob.replayed[1:]
+    big = repl >= 0.2 * np.max(repl)
+    assert np.all(np.abs(pred[big] - repl[big]) <= 0.2 * repl[big])
     grid = list(np.linspace(0.0, hi, 17))          # between the instances too
     worst = fa.sensitivity(p, "payload.mass", grid).worst()
     zvd = fa.shaped_move(rig, np.pi / 2, kind="zvd", duration=1.0, baseline=False)

@@ -46,6 +46,9 @@ def add_parser(sub, arm_argument):
                         "max(5, 2^d + 1))")
     p.add_argument("--robust-mode", choices=("worst", "mean"), default="worst",
                    help="weigh the worst (default) or the mean residual energy of --robust")
+    p.add_argument("--refine", type=int, default=3, metavar="R",
+                   help="rounds of --robust instance refinement: the worst of 16 more points "
+                        "of the box joins the instances (default 3; 0: none)")
     p.add_argument("--residual-tolerance", type=positive_float("--residual-tolerance"),
                    metavar="M", help="with --robust: bound every instance's residual tip "
                                      "vibration (m) instead; with --free-time the shortest "
@@ -120,7 +123,7 @@ def run(args) -> int:
              intervals=args.intervals, degree=args.degree, verify=not args.no_verify,
              baseline=not args.no_verify, progress=progress, stages=stages,
              uncertainty=args.robust, samples=args.samples, robust=args.robust_mode,
-             residual_tolerance=args.residual_tolerance)
+             residual_tolerance=args.residual_tolerance, refine=args.refine)
     shaped = _baseline(args, model, p, stages) if args.baseline and p.success else None
     if p.success:
         p.to_csv(args.out)

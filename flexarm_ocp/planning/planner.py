@@ -47,7 +47,7 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
          torque_rate_limit=None, angle_limits=None, intervals=100, degree=3, scheme="radau",
          weights=None, warm_start=None, verify=True, baseline=True, progress=None,
          max_iter=1000, replay_hold=3.0, plan_modes="auto", stages=None, uncertainty=None,
-         samples=None, robust="worst", residual_tolerance=None):
+         samples=None, robust="worst", residual_tolerance=None, refine=3):
     """Plan a rest-to-rest motion that leaves the tip still, and check it by a replay.
 
     Parameters
@@ -121,6 +121,11 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
         free vibration after the move stays within this amplitude (m); with ``free_time`` this
         is the shortest robust move, solved from the nominal plan at ``duration`` (default 4×
         the rigid-arm minimum time).
+    refine : int, optional
+        Rounds of instance refinement (a worst case over K points is blind between them):
+        after each solve the plan's residual is predicted at 16 further points of the box,
+        and the worst joins the instances while it exceeds theirs (or the tolerance) by more
+        than 10 %; 0 keeps the first K.
 
     Returns
     -------
@@ -159,7 +164,8 @@ def plan(model, goal, start=None, duration=None, free_time=False, torque_limit=N
     with interruptible():   # Ctrl-C stops IPOPT and the replays too (core/interrupt.py)
         weights = dict(weights or {})
         spec = None if uncertainty is None else robust_request(
-            model, uncertainty, samples, robust, residual_tolerance, weights.pop("robust", None))
+            model, uncertainty, samples, robust, residual_tolerance, weights.pop("robust", None),
+            refine)
         if spec is not None and spec.tolerance is None and "elastic" not in weights:
             weights["elastic"] = ROBUST_ELASTIC_WEIGHT
         req = validate(model, goal, start, duration, free_time, torque_limit,

@@ -31,9 +31,11 @@ from .collocation import Scales, System, Transcription
 from .request import PlanInputError, check_grid_size
 from .rest import rest_data
 from .solve import solve
+from ..simulation.driver import simulate
 from .systems import flexible_system
 from .terminal import Terminal
-from .uncertainty import instance_arms, instance_points, parse_box
+from .uncertainty import (MAX_SAMPLES, candidate_points, instance_arms, instance_points,
+                          parse_box)
 from .verify import fine_model, replay
 
 #: weight of the worst-case (or mean) residual energy, per (E / E_ref), in the objective
@@ -57,10 +59,11 @@ class RobustSpec:
     mode: str
     tolerance: float | None
     weight: float
+    refine: int = 3
 
 
 def robust_request(model, uncertainty, samples=None, robust="worst", residual_tolerance=None,
-                   weight=None):
+                   weight=None, refine=3):
     """Validate the robust part of a plan request (before any solve).
 
     Parameters
@@ -77,11 +80,18 @@ def robust_request(model, uncertainty, samples=None, robust="worst", residual_to
         Bound on every instance's residual tip vibration (m) instead of the objective term.
     weight : float, optional
         Weight of the robust term (default :data:`DEFAULT_ROBUST_WEIGHT`).
+    refine : int, optional
+        Rounds of instance refinement: after a solve, the worst of 16 further points of the
+        box joins the instances and the plan is solved again, while it is more than 10 %
+        worse than the instances (or the tolerance).
 
     Returns
     -------
     RobustSpec
     """
+    if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
+        raise PlanInputError(f"refine = {refine!r} is not allowed: give a number of rounds "
+                             ">= 0")
     if robust not in ROBUST_MODES:
         raise PlanInputError(f"robust = {robust!r} is not allowed: use 'worst' or 'mean'")
     if residual_tolerance is not None and not (np.isfinite(residual_tolerance)
@@ -94,7 +104,7 @@ def robust_request(model, uncertainty, samples=None, robust="worst", residual_to
     box = parse_box(model.arm, uncertainty)
     points = instance_points(box, samples)
     return RobustSpec(box=box, points=points, arms=instance_arms(model.arm, box, points),
-                      mode=robust, tolerance=residual_tolerance, weight=w)
+                      mode=robust, tolerance=residual_tolerance, weight=w, refine=int(refine))
 
 
 def instance_models(model, pm, spec):
@@ -145,13 +155,6 @@ def stacked_system(pms):
             tip = ca.Function("tip_deflection", [q], [s.tip(q[b])])
     res = ca.Function("robust_residual", [q, dq, a, tau], [ca.vertcat(*parts)])
     return System(nq=K * nq, nu=nu, residual=res, tip=tip)
-
-
-def _stack_state(X, K, nq):
-    """Nominal-layout states (…, 2 nq + nu) → stacked (…, 2 K nq + nu), every instance a copy."""
-    q, dq, tau = X[..., :nq], X[..., nq:2 * nq], X[..., 2 * nq:]
-    return np.concatenate([np.concatenate([q] * K, axis=-1),
-                           np.concatenate([dq] * K, axis=-1), tau], axis=-1)
 
 
 def _block_state(X, k, K, nq):
@@ -239,54 +242,126 @@ def robust_solve(model, pm, req, nominal, bounds, spec, progress=None, max_iter=
     report : RobustReport
     """
     t0 = time.perf_counter()
-    pms = instance_models(model, pm, spec)
-    K, nq = len(pms), pm.nq
-    check_grid_size(req, K * nq, pm.n_joints)
-    if say is not None:
-        say(f"robust plan: {K} model instances ({spec.box.describe()}), "
-            f"{K * nq} coordinates")
     tr0 = nominal.transcription
+    if req.free_time:       # from the nominal plan at the duration given, then free
+        T0 = nominal.sol["T"]
+        bounds = replace(bounds, T=(0.5 * T_min if T_min else 0.05 * T0, 20 * T0))
+    pms = instance_models(model, pm, spec)
+    rests = [rest_data(p, req.goal) for p in pms]
+    nq = pm.nq
+    E_ref = max(tr0.settings.tip_ref, 1e-9) ** 2 / (2 * rests[0].tip_flexibility())
+    blocks = [(nominal.sol, 0)] * len(pms)     # the guess of each instance: a solve's block
+    added, iterations, solve_time = [], 0, 0.0
+    while True:
+        K = len(pms)
+        check_grid_size(req, K * nq, pm.n_joints)
+        if say is not None:
+            say(f"robust plan: {K} model instances ({spec.box.describe()}), "
+                f"{K * nq} coordinates")
+        out, tr = _solve_instances(tr0, pms, rests, req, bounds, spec, E_ref, blocks,
+                                   progress, max_iter)
+        iterations += out.iterations
+        solve_time += out.solve_time
+        rs = out.sol
+        final = [_block_state(rs["X"][-1], k, K, nq) for k in range(K)]
+        predicted = np.array([r.peak_after(x[:nq], x[nq:2 * nq], req.replay_hold)
+                              for r, x in zip(rests, final)])
+        if not out.success or len(added) >= spec.refine or K >= MAX_SAMPLES:
+            break
+        # between the instances: the worst of the candidate points joins them (an exchange
+        # step of semi-infinite programming), unless it is no worse than the instances
+        worst, point, arm, pmc = _worst_candidate(model, pm, spec, rs, tr, req)
+        limit = spec.tolerance if spec.tolerance is not None else np.max(predicted)
+        if worst <= 1.1 * limit:
+            break
+        added.append(float(worst))
+        spec.points = np.vstack([spec.points, point])
+        spec.arms = spec.arms + [arm]
+        pms.append(pmc)
+        rests.append(rest_data(pmc, req.goal))
+        blocks = [(rs, k) for k in range(K)] + [(rs, 0)]
+        check_interrupt()
+    nom_sol = dict(T=rs["T"], X=_block_state(rs["X"], 0, K, nq),
+                   Xc=_block_state(rs["Xc"], 0, K, nq), A=rs["A"][..., :nq], U=rs["U"])
+    report = RobustReport(
+        box=spec.box, points=spec.points, arms=spec.arms, mode=spec.mode,
+        tolerance=spec.tolerance, weight=spec.weight,
+        energy=np.array([r.energy(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
+        predicted=predicted, iterations=iterations, solve_time=solve_time,
+        build_time=time.perf_counter() - t0 - solve_time,
+        nominal_iterations=nominal.iterations, nominal_solve_time=nominal.solve_time,
+        nlp_variables=tr.layout.n, status=out.status, added_residuals=added)
+    nom = replace(out, transcription=tr0, w=tr0.pack(**nom_sol), sol={**nom_sol, "S": []},
+                  lam_x=nominal.lam_x, lam_g=nominal.lam_g,
+                  iterations=iterations + nominal.iterations,
+                  build_time=report.build_time + nominal.build_time,
+                  solve_time=solve_time + nominal.solve_time)
+    return nom, report
+
+
+def _solve_instances(tr0, pms, rests, req, bounds, spec, E_ref, blocks, progress, max_iter):
+    """One solve of the stacked instances; ``blocks[k]`` = (a solution, its block) guesses
+    instance k."""
+    t0 = time.perf_counter()
+    K, nq = len(pms), pms[0].nq
     sc = tr0.scales
     scales = Scales(q=np.tile(sc.q, K), dq=np.tile(sc.dq, K), a=np.tile(sc.a, K),
                     tau=sc.tau, u=sc.u, residual=np.tile(sc.residual, K), T=sc.T)
     st = replace(tr0.settings, elastic=np.concatenate(
         [k * nq + np.asarray(p.elastic_indices, int) for k, p in enumerate(pms)]),
         free_time=req.free_time, w_time=req.weights["time"])
-    if req.free_time:       # from the nominal plan at the duration given, then free
-        T0 = nominal.sol["T"]
-        bounds = replace(bounds, T=(0.5 * T_min if T_min else 0.05 * T0, 20 * T0))
-    rests = [rest_data(p, req.goal) for p in pms]
-    tip_ref = max(st.tip_ref, 1e-9)
-    E_ref = tip_ref ** 2 / (2 * rests[0].tip_flexibility())
-    check_interrupt()
     scale = np.concatenate([scales.q, scales.dq, scales.tau])
     tr = Transcription(stacked_system(pms), scales, st,
                        _terminal(rests, scale, K, nq, spec, E_ref))
-    sol = nominal.sol
-    guess = dict(T=sol["T"], X=_stack_state(sol["X"], K, nq),
-                 Xc=_stack_state(sol["Xc"], K, nq), A=np.concatenate([sol["A"]] * K, axis=-1),
-                 U=sol["U"])
+    check_interrupt()
+    first = blocks[0][0]
+    guess = dict(T=first["T"], U=first["U"])
+    for key in ("X", "Xc"):
+        parts = [_block_of(sol, key, k, nq) for sol, k in blocks]
+        guess[key] = np.concatenate([p[..., :nq] for p in parts]
+                                    + [p[..., nq:2 * nq] for p in parts]
+                                    + [parts[0][..., 2 * nq:]], axis=-1)
+    guess["A"] = np.concatenate([_block_a(sol, k, nq) for sol, k in blocks], axis=-1)
     out = solve(tr, _stacked_bounds(bounds, pms, req, nq), guess, progress=progress,
                 max_iter=max_iter, build_time=time.perf_counter() - t0)
-    rs = out.sol
-    nom_sol = dict(T=rs["T"], X=_block_state(rs["X"], 0, K, nq),
-                   Xc=_block_state(rs["Xc"], 0, K, nq), A=rs["A"][..., :nq], U=rs["U"])
-    final = [_block_state(rs["X"][-1], k, K, nq) for k in range(K)]
-    report = RobustReport(
-        box=spec.box, points=spec.points, arms=spec.arms, mode=spec.mode,
-        tolerance=spec.tolerance, weight=spec.weight,
-        energy=np.array([r.energy(x[:nq], x[nq:2 * nq]) for r, x in zip(rests, final)]),
-        predicted=np.array([r.peak_after(x[:nq], x[nq:2 * nq], req.replay_hold)
-                            for r, x in zip(rests, final)]),
-        iterations=out.iterations, solve_time=out.solve_time, build_time=out.build_time,
-        nominal_iterations=nominal.iterations, nominal_solve_time=nominal.solve_time,
-        nlp_variables=tr.layout.n, status=out.status)
-    nom = replace(out, transcription=tr0, w=tr0.pack(**nom_sol), sol={**nom_sol, "S": []},
-                  lam_x=nominal.lam_x, lam_g=nominal.lam_g,
-                  iterations=out.iterations + nominal.iterations,
-                  build_time=out.build_time + nominal.build_time,
-                  solve_time=out.solve_time + nominal.solve_time)
-    return nom, report
+    return out, tr
+
+
+def _block_of(sol, key, k, nq):
+    """Instance k's states (q, q̇, τ) in a solution (a nominal one has one block)."""
+    X = sol[key]
+    n_blocks = (X.shape[-1] - (sol["U"].shape[-1])) // (2 * nq)
+    return _block_state(X, k, n_blocks, nq)
+
+
+def _block_a(sol, k, nq):
+    """Instance k's accelerations in a solution."""
+    return sol["A"][..., k * nq:(k + 1) * nq]
+
+
+def _worst_candidate(model, pm, spec, rs, tr, req):
+    """The candidate point of the box where the plan's torques leave the most vibration
+    (each candidate's planning model simulated to T, then its linearized free response)."""
+    T = rs["T"]
+    tb, _ = tr.time_grid(T)
+    n = pm.n_joints
+    tau = rs["X"][:, -n:]
+    times, vals = np.append(tb, T + 1.0), np.vstack([tau, tau[-1]])
+    kind = {"off": False, "second-order": "second-order", "exact": "exact"}[pm.stiffening]
+    best = (-1.0, None, None, None)
+    for point in candidate_points(spec.box, spec.points):
+        arm = instance_arms(model.arm, spec.box, point[None])[0]
+        pmc = FlexibleArmModel(arm, geometric_stiffening=kind, modes=pm.modes)
+        sim = simulate(pmc, T, x0=np.asarray(req.start, float), torque=(times, vals),
+                       hold="linear", rtol=1e-8)
+        check_interrupt()
+        if not sim.success:
+            continue
+        x = sim.x[-1]
+        peak = rest_data(pmc, req.goal).peak_after(x[:pmc.nq], x[pmc.nq:], req.replay_hold)
+        if peak > best[0]:
+            best = (peak, point, arm, pmc)
+    return best
 
 
 def finish_robust(result, report, verify, stages=None):
@@ -334,7 +409,10 @@ class RobustReport:
     replayed : ndarray (K,) or None
         Residual vibration of each instance's replay on twice the elements (m).
     iterations, solve_time, build_time : int, float, float
-        The robust solve alone; ``nominal_*`` the nominal plan that warm-started it.
+        The robust solves alone (every refinement round); ``nominal_*`` the nominal plan that
+        warm-started them.
+    added_residuals : list of float
+        Predicted residual (m) at each point the refinement added, before it was added.
     """
 
     box: object
@@ -352,6 +430,7 @@ class RobustReport:
     nominal_solve_time: float
     nlp_variables: int
     status: str
+    added_residuals: list = field(default_factory=list)
     replayed: np.ndarray | None = None
     replay_messages: list = field(default_factory=list)
 
@@ -403,4 +482,5 @@ class RobustReport:
                 "worst_replayed_m": worst(self.replayed),
                 "robust_iterations": self.iterations, "robust_solve_time_s": self.solve_time,
                 "nominal_solve_time_s": self.nominal_solve_time,
-                "nlp_variables": self.nlp_variables, "robust_solver_status": self.status}
+                "nlp_variables": self.nlp_variables, "robust_solver_status": self.status,
+                "refinement_added_residual_m": [float(v) for v in self.added_residuals]}

@@ -145,21 +145,46 @@ def instance_points(box, samples=None):
             or not 2 <= K <= MAX_SAMPLES:
         raise PlanInputError(f"samples = {samples!r} is not allowed: give an integer from 2 to "
                              f"{MAX_SAMPLES} (model instances, the nominal included)")
-    d = len(box.paths)
-    corners = np.array([[(i >> j) & 1 for j in range(d)] for i in range(2 ** d)], float)
-    unit = np.vstack([corners, _halton(4 * K + 8, d)])
-    cand = box.lo + unit * (box.hi - box.lo)
-    pts = [box.nominal.copy()]
-    scale = np.maximum(np.abs(box.hi - box.lo), 1e-300)
-    for p in cand:
-        if len(pts) == K:
-            break
-        if all(np.max(np.abs(p - q) / scale) > 1e-9 for q in pts):
-            pts.append(p)
+    pts = _distinct(box, [box.nominal.copy()], K)
     if len(pts) < K:
         raise PlanInputError(f"samples = {K}: the box has only {len(pts)} distinct points "
                              "(a zero-width range?); ask for fewer")
     return np.array(pts)
+
+
+def _distinct(box, pts, K):
+    """``pts`` extended by the box's corners and Halton points, none repeated, up to K."""
+    d = len(box.paths)
+    corners = np.array([[(i >> j) & 1 for j in range(d)] for i in range(2 ** d)], float)
+    unit = np.vstack([corners, _halton(4 * K + 8, d)])
+    scale = np.maximum(np.abs(box.hi - box.lo), 1e-300)
+    pts = [np.asarray(p, float) for p in pts]
+    for p in box.lo + unit * (box.hi - box.lo):
+        if len(pts) >= K:
+            break
+        if all(np.max(np.abs(p - q) / scale) > 1e-9 for q in pts):
+            pts.append(p)
+    return pts
+
+
+def candidate_points(box, points, count=16):
+    """Points of the box that are not instances yet (the next corners and Halton points), where
+    a robust plan is checked between its instances.
+
+    Parameters
+    ----------
+    box : Box
+    points : ndarray (K, d)
+        The instances so far.
+    count : int, optional
+        Candidates wanted.
+
+    Returns
+    -------
+    ndarray (≤ count, d)
+    """
+    K = len(points)
+    return np.array(_distinct(box, list(points), K + count)[K:])
 
 
 def instance_arms(arm, box, points):
