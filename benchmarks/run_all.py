@@ -17,7 +17,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ORDER = ["startup", "model", "stiffening", "simulate", "linear", "plan", "shaping", "growth",
-         "plan_grid", "export", "sweep"]
+         "plan_grid", "export", "sweep", "mpc", "identify"]
 
 
 def run(names):

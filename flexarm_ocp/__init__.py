@@ -48,6 +48,9 @@ _ORIGINS = {
     "sweep": ".studies.sweep", "SweepResult": ".studies.sweep", "Study": ".studies.study",
     "load_study": ".studies.study",
     "export_c": ".deploy.export", "ExportResult": ".deploy.export",
+    "mpc": ".control.mpc", "MPCController": ".control.mpc",
+    "identify": ".identification.identify", "identify_modes": ".identification.modes_fit",
+    "IdentificationResult": ".identification.result",
 }
 
 __all__ = [
@@ -63,6 +66,8 @@ __all__ = [
     "shaper", "Shaper", "shaped_move", "sensitivity", "plot_sensitivity",
     "sweep", "SweepResult", "Study", "load_study",
     "export_c", "ExportResult",
+    "mpc", "MPCController",
+    "identify", "identify_modes", "IdentificationResult",
 ]
 
 

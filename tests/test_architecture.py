@@ -13,7 +13,7 @@ import flexarm_ocp as fa
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "flexarm_ocp"
 LAYERS = {"core", "numerics", "io", "model", "simulation", "control", "planning", "shaping",
-          "cli", "studies", "deploy"}
+          "cli", "studies", "deploy", "identification"}
 
 #: the public names of the first release; users' code relies on every one of them
 PUBLIC_NAMES = [

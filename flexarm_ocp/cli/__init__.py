@@ -30,7 +30,8 @@ from ..core.errors import FlexarmError, FlexarmWarning, StiffeningNote
 from .common import collect_json, write_json
 
 #: the subcommands, in the order ``flexarm --help`` lists them
-COMMANDS = ("presets", "modes", "simulate", "plan", "lqr", "sensitivity", "sweep", "export")
+COMMANDS = ("presets", "modes", "simulate", "plan", "lqr", "mpc", "sensitivity", "sweep",
+            "export", "identify")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -67,6 +68,8 @@ def build_parser(json_errors: bool = False) -> argparse.ArgumentParser:
     # imported here, inside main's error handling, so that a Ctrl-C while they load is caught
     from . import (export_cmd, lqr_cmd, modes_cmd, plan_cmd, presets_cmd, sensitivity_cmd,
                    simulate_cmd, sweep_cmd)
+    from . import mpc_cmd   # as above
+    from . import identify_cmd   # as above
     parser = _Parser(prog="flexarm", json_errors=json_errors,
                      description="Flexible-link robot arms: modes, simulation, planning.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND",
@@ -77,9 +80,11 @@ def build_parser(json_errors: bool = False) -> argparse.ArgumentParser:
     simulate_cmd.add_parser(sub, _arm_argument)
     plan_cmd.add_parser(sub, _arm_argument)
     lqr_cmd.add_parser(sub, _arm_argument)
+    mpc_cmd.add_parser(sub, _arm_argument)
     sensitivity_cmd.add_parser(sub, _arm_argument)
     export_cmd.add_parser(sub, _arm_argument)
     sweep_cmd.add_parser(sub)
+    identify_cmd.add_parser(sub, _arm_argument)
     return parser
 
 
