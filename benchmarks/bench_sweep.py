@@ -7,15 +7,21 @@ Run: ``python benchmarks/bench_sweep.py [--quick]`` (--quick: the paper and lab-
 only, 60 of the 90 cases; the two-link cases take 90 % of the grid's time).
 """
 import os
-import statistics
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
 
-import flexarm_ocp as fa
-from _common import report
+# the serial run happens in this process: one BLAS/OpenMP thread, as in the workers (set before
+# CasADi and NumPy load), or IPOPT's rounding differs and hard cases reach other local optima
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
+
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import flexarm_ocp as fa  # noqa: E402
+from _common import report  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 

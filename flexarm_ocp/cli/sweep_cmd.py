@@ -92,6 +92,11 @@ def run(args) -> int:
     int
         Exit status: 0 when every case ran (failed cases are rows, not errors).
     """
+    # one BLAS/OpenMP thread here too, as in the workers, set before CasADi and NumPy load:
+    # IPOPT's linear solver rounds differently with more threads, and on the hard minimum-time
+    # cases of a plan grid that led IPOPT to other local optima than the workers' (3 of 30)
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
     from ..studies import load_study, sweep   # heavy (the model layer): imported when it runs
     _check_out(args.out)
     if args.plot:
