@@ -5,8 +5,10 @@ move can hold an arm whose payload it does not know, so the seed arm's vertical 
 robust answer), a 90° move with the payload uncertain in [0, 0.5 × the arm's own mass]:
 
 * the ZVD- and EI-shaped moves and the nominal plan of ``fa.plan`` at the ZVD move's duration;
-* the robust plan (worst case over K = 5 instances) at the same duration;
-* the robust minimum-time plan (K = 9) whose instances stay under ZVD's worst case;
+* the robust plan (worst case over K = 5 instances, refined by up to 3 more where the plan is
+  worse between them) at the same duration;
+* the robust minimum-time plan (K = 5 and up to 3 refinement points) whose instances stay under
+  ZVD's worst case;
 
 each replayed open loop on twice the elements on a grid of payloads (33 on the lab rig, 17 on the
 seed arm; the worst over the grid is reported, not only at the instances).  Also the robust
@@ -70,7 +72,7 @@ def main(quick=False):
                   flush=True)
         tol = worst["zvd"]
         fast, wall = timed(lambda: fa.plan(model, goal, duration=T, free_time=True,
-                                           baseline=False, uncertainty=box, samples=9,
+                                           baseline=False, uncertainty=box, samples=5,
                                            residual_tolerance=tol))
         s = fa.sensitivity(fast, "payload.mass", grid, label="robust min-time")
         rows.append(_row(label, "robust min-time", fast, s, wall))
@@ -79,23 +81,29 @@ def main(quick=False):
         # solve times without verification, the nominal plan's and the robust plan's
         _, t_nom = timed(lambda: fa.plan(model, goal, duration=T, verify=False, baseline=False))
         rb, t_rob = timed(lambda: fa.plan(model, goal, duration=T, verify=False,
-                                          baseline=False, uncertainty=box, samples=5))
+                                          baseline=False, uncertainty=box, samples=5,
+                                          refine=0))
+        # the nominal instance ends at rest by constraint; its replay is the plan's own
+        # verification (the floor of the modes the grid leaves out), so it is not compared
         rob = moves["robust"][0].robust
-        big = rob.replayed >= 0.2 * np.max(rob.replayed)
-        agree = np.max(np.abs(rob.predicted[big] - rob.replayed[big]) / rob.replayed[big])
+        pred, repl = rob.predicted[1:], rob.replayed[1:]
+        big = repl >= 0.2 * np.max(repl)
+        agree = np.max(np.abs(pred[big] - repl[big]) / repl[big])
         targets += [
             {"what": f"{label}: robust worst / ZVD worst at {T:g} s", "target": "<= 0.5",
              "measured": f"{worst['robust'] / worst['zvd']:.3g}",
-             "met": worst["robust"] <= 0.5 * worst["zvd"]},
+             "met": bool(worst["robust"] <= 0.5 * worst["zvd"])},
             {"what": f"{label}: robust min-time duration at ZVD's worst "
                      f"({1e3 * tol:.3g} mm)", "target": f"< {T:g} s and worst <= ZVD's",
              "measured": f"{fast.duration:.3g} s, worst {1e3 * s.worst():.3g} mm",
              "met": bool(fast.success and fast.duration < T and s.worst() <= tol)},
-            {"what": f"{label}: K=5 robust plan time / nominal plan time", "target": "< 10",
+            {"what": f"{label}: K=5 robust plan time (no refinement) / nominal plan time",
+             "target": "< 10",
              "measured": f"{t_rob / t_nom:.3g} ({t_rob:.2f} s / {t_nom:.2f} s)",
-             "met": t_rob < 10 * t_nom and rb.converged},
-            {"what": f"{label}: predicted vs replayed residual per instance",
-             "target": "within 20 %", "measured": f"{100 * agree:.3g} %", "met": agree <= 0.2},
+             "met": bool(t_rob < 10 * t_nom and rb.converged)},
+            {"what": f"{label}: predicted vs replayed residual per instance (not the nominal)",
+             "target": "within 20 %", "measured": f"{100 * agree:.3g} %",
+             "met": bool(agree <= 0.2)},
         ]
     return report("robust", rows, ["arm", "move", "duration_s", "peak_torque_nm", "nominal_mm",
                                    "worst_mm", "payload_max_kg", "wall_s", "success"], targets)

@@ -21,7 +21,8 @@ CELL_TIMEOUT = 300  # s, per cell
 def test_the_notebooks_are_there():
     names = {p.name for p in NOTEBOOKS}
     assert {"01_modeling.ipynb", "02_lqr_design.ipynb",
-            "03_trajectory_planning.ipynb", "04_robust_moves.ipynb"} <= names, names
+            "03_trajectory_planning.ipynb", "04_robust_moves.ipynb",
+            "05_identification.ipynb"} <= names, names
 
 
 @pytest.mark.slow
