@@ -188,7 +188,8 @@ def test_robust_plan_replays_as_predicted_and_beats_zvd_over_the_box(rig):
 def test_cli_plans_a_robust_move_and_reports_every_instance(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code = main(["plan", "lab-rig", "--goal", "90deg", "--duration", "1", "--intervals", "60",
-                 "--robust", "payload.mass=0:0.03", "--samples", "3", "--json"])
+                 "--robust", "payload.mass=0:0.03", "--samples", "3", "--refine", "0",
+                 "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["kind"] == "robust plan"
     r = out["robust"]
