@@ -89,6 +89,73 @@ def test_robust_plan_rows_equal_the_command_line_json(tmp_path, capsys):
     assert row["robust.worst_predicted_m"] > 0
 
 
+def test_lqr_rows_equal_the_command_line_json(tmp_path, capsys):
+    """An LQR study over payloads gives 'flexarm lqr ARM.toml --json' of each case's arm."""
+    res = fa.sweep({"arm": "lab-rig", "task": "lqr",
+                    "options": {"elements": 2, "control_period": 0.002, "simulate": 1.5,
+                                "q_weights": {"theta1": 1e4}},
+                    "vary": {"payload.mass": [0.0, 0.02]}}, workers=1)
+    arm = set_parameter(fa.load_arm("lab-rig"), "payload.mass", 0.02)
+    (tmp_path / "arm.toml").write_text(arm.to_toml())
+    assert main(["lqr", str(tmp_path / "arm.toml"), "--elements", "2", "--control-period",
+                 "0.002", "--simulate", "1.5", "--q-weights", "theta1=1e4", "--json"]) == 0
+    ref = roundtrip(flatten(json.loads(capsys.readouterr().out)))
+    ref.pop("arm")
+    row = res.rows[1]
+    assert row["case_status"] == "ok" and {k: row[k] for k in ref} == ref
+    assert row["settling_time_s"] > 0 and row["gain"] != res.rows[0]["gain"]
+    # a continuous design, as --control-period continuous
+    cont = fa.sweep({"arm": "lab-rig", "task": "lqr",
+                     "options": {"elements": 2, "control_period": "continuous"},
+                     "vary": {"angle_tolerance": ["2deg", "4deg"]}}, workers=1)
+    assert main(["lqr", "lab-rig", "--elements", "2", "--control-period", "continuous",
+                 "--angle-tolerance", "4deg", "--json"]) == 0
+    ref = roundtrip(flatten(json.loads(capsys.readouterr().out)))
+    assert cont.rows[1]["control_period_s"] is None
+    assert cont.rows[1]["closed_loop_poles"] == ref["closed_loop_poles"]
+    assert cont.rows[0]["closed_loop_poles"] != ref["closed_loop_poles"]
+
+
+def _chirp_csv(path, T=0.6, dt=2e-3):
+    """A chirp torque on the lab rig (4 elements), joint angle and root strain: 'measured'."""
+    model = fa.FlexibleArmModel(fa.load_arm("lab-rig").with_elements(4))
+    chirp = lambda t, x=None: 0.05 * np.sin(2 * np.pi * (0.3 * t + 2.85 * t**2 / T))
+    sim = fa.simulate(model, T, x0=np.zeros(model.nx), torque=chirp, output_dt=dt)
+    from flexarm_ocp.identification.signals import curvature_row
+    kappa = sim.q[:, model.elastic_slices[0]] @ curvature_row(model.links[0], 0.05)
+    rows = np.column_stack([sim.t, chirp(sim.t), sim.q[:, 0], kappa])
+    np.savetxt(path, rows, delimiter=",", header="t,tau1,theta1,strain1@0.05", comments="",
+               fmt="%.12g")
+    return str(path)
+
+
+def test_identify_rows_from_two_starts_equal_the_command_line_json(tmp_path, capsys):
+    """Fits of EI from 0.8x and 1.25x the catalogue value reach the CLI's optimum; the data
+    file is found relative to the study file and keys the cases by its content."""
+    _chirp_csv(tmp_path / "run.csv")
+    (tmp_path / "study.toml").write_text(
+        'arm = "lab-rig"\ntask = "identify"\n[options]\ndata = "run.csv"\n'
+        'fit = "links[0].EI"\nelements = 4\n[vary]\n"links[0].EI" = ["x0.8", "x1.25"]\n')
+    res = fa.sweep(str(tmp_path / "study.toml"), workers=1)
+    assert main(["identify", "lab-rig", str(tmp_path / "run.csv"), "--fit", "links[0].EI",
+                 "--elements", "4", "--json"]) == 0
+    ref = json.loads(capsys.readouterr().out)
+    est = ref["parameters"][0]["estimate"]
+    assert est == pytest.approx(fa.load_arm("lab-rig").links[0].EI, rel=1e-3)   # the truth
+    for row in res.rows:
+        assert row["case_status"] == "ok", row["case_error"]
+        assert row["estimate.links[0].EI"] == pytest.approx(est, rel=1e-7)
+    assert res.rows[0]["links[0].EI"] == pytest.approx(0.8 * fa.load_arm("lab-rig").links[0].EI)
+    with pytest.raises(fa.FlexarmError, match="its data is fixed"):
+        fa.load_study({"arm": "lab-rig", "task": "identify",
+                       "options": {"data": str(tmp_path / "run.csv"), "fit": "links[0].EI"},
+                       "vary": {"signals": ["theta1"]}})
+    with pytest.raises(fa.FlexarmError, match="does not exist"):
+        fa.load_study({"arm": "lab-rig", "task": "identify",
+                       "options": {"data": "missing.csv", "fit": "links[0].EI"},
+                       "vary": {"elements": [2, 3]}}, base=str(tmp_path))
+
+
 def test_sensitivity_rows_equal_the_command_line_json(tmp_path, capsys):
     """The study's replay of a plan.csv equals 'flexarm sensitivity plan.csv --json'."""
     plan_csv = str(tmp_path / "plan.csv")

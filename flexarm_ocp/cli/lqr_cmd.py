@@ -73,89 +73,20 @@ def add_parser(sub, arm_argument):
 
 
 def _q_matrix(model, eq, args):
-    from ..control.design import bryson_weights, default_tolerances   # heavy: see run()
-    d = default_tolerances(model, args.tip_tolerance)
-    at = d["angle_tolerance"] if args.angle_tolerance is None else args.angle_tolerance
-    if args.angle_tolerance is not None and at <= 0:
-        raise UsageError(f"--angle-tolerance {math.degrees(at):g}deg is not allowed: "
-                         "must be > 0")
-    Q, R = bryson_weights(model, eq.x, eq.tau, at, None, d["tip_tolerance"],
-                          d["energy_tolerance"])
-    for name, w in (args.q_weights or {}).items():
-        if name not in model.state_names:
-            shown = ", ".join(model.state_names[:6])
-            raise UsageError(f"--q-weights: unknown state {name!r}; states are {shown}, …, "
-                             f"{model.state_names[-1]}")
-        i = model.state_names.index(name)
-        Q[i, i] = w
-    if args.r is not None:
-        r = args.r
-        if len(r) == 1:
-            r = r * model.n_joints
-        if len(r) != model.n_joints:
-            raise UsageError(f"--r has {len(r)} values: give one, or one per joint "
-                             f"({model.n_joints})")
-        R = np.diag(r)
-    return Q, R
+    from ..control.lqr_report import lqr_weights   # heavy: see run()
+    if args.angle_tolerance is not None and args.angle_tolerance <= 0:
+        raise UsageError(f"--angle-tolerance {math.degrees(args.angle_tolerance):g}deg is not "
+                         "allowed: must be > 0")
+    if args.r is not None and len(args.r) not in (1, model.n_joints):
+        raise UsageError(f"--r has {len(args.r)} values: give one, or one per joint "
+                         f"({model.n_joints})")
+    return lqr_weights(model, eq, args.angle_tolerance, args.tip_tolerance, args.q_weights,
+                       args.r)
 
 
 def _settling(metrics):
     ts = metrics["settling_time_s"]
     return "not settled" if ts is None else f"{ts:.3f} s"
-
-
-def _design_report(arm, model, eq, res, args):
-    """The JSON report of a design: operating point, gains and closed-loop poles."""
-    from ..control.linearization import pole_table   # heavy: see run()
-    poles = res.closed_loop_poles
-    wn, zeta = pole_table(poles)
-    return {"arm": arm.name, "elements": list(arm.n_elements), "modes": model.modes,
-            "angles_rad": [float(a) for a in eq.angles],
-            "holding_torque_Nm": [float(t) for t in eq.tau],
-            "control_period_s": args.control_period,
-            "inputs": list(model.input_names), "states": list(model.state_names),
-            "gain": [[float(v) for v in row] for row in res.gain],
-            "torque_gain": (None if res.torque_gain is None
-                            else [[float(v) for v in row] for row in res.torque_gain]),
-            "closed_loop_poles": [[float(p.real), float(p.imag)] for p in poles],
-            "natural_frequency_rad_s": [float(w) for w in wn],
-            "damping_ratio": [float(z) for z in zeta]}
-
-
-def _closed_loops(model, eq, res, args):
-    """Simulate the LQR and the rigid-arm PD baseline from the offset.
-
-    Returns
-    -------
-    runs : dict
-        ``{"lqr": (metrics, result), "pd": (metrics, result)}``.
-    report : dict
-        The JSON fields of the comparison.
-    """
-    from ..control.design import pd_controller, step_metrics   # heavy: see run()
-    from ..control.linearization import equilibrium   # heavy: see run()
-    from ..simulation.driver import simulate   # heavy: see run()
-    x0 = equilibrium(model, eq.angles + args.offset).x
-    pd = pd_controller(model, eq)
-    runs = {}
-    for key, ctrl, period in (("lqr", res.controller, args.control_period), ("pd", pd, None)):
-        sim = simulate(model, args.simulate, x0=x0, controller=ctrl,
-                       control_period=period, output_dt=min(2e-3, args.simulate / 200))
-        runs[key] = (step_metrics(sim, model, eq), sim)
-    (m_lqr, sim_lqr), (m_pd, sim_pd) = runs["lqr"], runs["pd"]
-    report = {"simulate_s": args.simulate, "offset_rad": float(args.offset),
-              "success": bool(sim_lqr.success),
-              "settling_time_s": m_lqr["settling_time_s"],
-              "peak_tip_deflection_m": m_lqr["peak_tip_deflection_m"],
-              "pd": {"bandwidth_rad_s": [float(w) for w in pd.bandwidth],
-                     "kp": [float(v) for v in pd.kp], "kd": [float(v) for v in pd.kd],
-                     "success": bool(sim_pd.success),
-                     "settling_time_s": m_pd["settling_time_s"],
-                     "peak_tip_deflection_m": m_pd["peak_tip_deflection_m"]}}
-    failed = [f"{k}: {s.message}" for k, (_, s) in runs.items() if not s.success]
-    if failed:
-        report["message"] = "; ".join(failed)
-    return runs, report
 
 
 def _print_design(arm, model, eq, res, args):
@@ -217,14 +148,16 @@ def run(args) -> int:
     # and 'flexarm --help' start without them
     from ..control.design import lqr
     from ..control.linearization import equilibrium   # heavy, as above
+    from ..control.lqr_report import closed_loop_check, lqr_summary   # heavy, as above
     arm, model = build_model(args)
     eq = equilibrium(model, args.at)
     Q, R = _q_matrix(model, eq, args)
     res = lqr(model, eq, Q=Q, R=R, control_period=args.control_period)
-    out = _design_report(arm, model, eq, res, args)
+    out = lqr_summary(arm, model, eq, res, args.control_period)
     runs = None
     if args.simulate is not None:
-        runs, report = _closed_loops(model, eq, res, args)
+        runs, report = closed_loop_check(model, eq, res, args.simulate, args.offset,
+                                         args.control_period)
         out.update(report)
     ok = runs is None or all(s.success for _, s in runs.values())
     if args.json:

@@ -288,6 +288,51 @@ def _robust(name, value):
     raise _bad(name, value, allowed)
 
 
+def _period(name, value):
+    """``control_period``: seconds > 0, or ``"continuous"`` (None: a continuous design)."""
+    if isinstance(value, str) and value.strip().lower() == "continuous":
+        return None
+    return positive(name, value)
+
+
+def _q_weights(name, value):
+    """``q_weights``: ``{state = weight}`` or the command line's ``"theta1=1e4,dtheta1=10"``."""
+    allowed = ("give STATE=WEIGHT pairs with weights >= 0, e.g. {theta1 = 1e4} or "
+               "\"theta1=1e4,dtheta1=10\"")
+    if isinstance(value, str):
+        pairs = [item.partition("=") for item in value.split(",")]
+        if not all(eq and k.strip() for k, eq, _ in pairs):
+            raise _bad(name, value, allowed)
+        value = {k.strip(): v for k, _, v in pairs}
+    if not isinstance(value, dict) or not value:
+        raise _bad(name, value, allowed)
+    out = {}
+    for k, v in value.items():
+        w = _number(v)
+        if w is None or not math.isfinite(w) or w < 0:
+            raise _bad(name, value, allowed)
+        out[str(k).strip()] = w
+    return out
+
+
+def _names(name, value):
+    """A non-empty list of names, or comma-separated text (``"links[0].EI,payload.mass"``)."""
+    parts = value.split(",") if isinstance(value, str) else value
+    if not isinstance(parts, (list, tuple)) or not parts or not all(
+            isinstance(p, str) and p.strip() for p in parts):
+        raise _bad(name, value, "give a list of names or comma-separated text, e.g. "
+                   "[\"links[0].EI\", \"links[0].damping\"]")
+    return [p.strip() for p in parts]
+
+
+def _files(name, value):
+    """One file name or a list of them (checked against the disk when the study loads)."""
+    parts = [value] if isinstance(value, str) else value
+    if not isinstance(parts, (list, tuple)) or not parts:
+        raise _bad(name, value, "give a CSV file name or a list of them")
+    return [text(name, p) for p in parts]
+
+
 #: options that build the model (as ``--elements``, ``--stiffening``, ``--modes``)
 MODEL_OPTIONS = {"elements": count, "stiffening": stiffening, "modes": _modes}   # 0: none
 
@@ -305,11 +350,17 @@ TASK_OPTIONS = {
                  "rtol": positive, "step_size": positive, "compiled": flag},
     "plan": _PLAN,
     "sensitivity": {"move": text, "plan": None},   # ``plan``: a table of plan options
+    "lqr": {"at": angles, "angle_tolerance": angle, "tip_tolerance": positive,
+            "q_weights": _q_weights, "r": lambda n, v: numbers_list(n, v, minimum=0.0),
+            "control_period": _period, "simulate": positive, "offset": angle},
+    "identify": {"data": _files, "fit": _names, "signals": _names},
 }
 #: options a task needs
-REQUIRED = {"plan": ("goal",)}
-#: tasks whose cases may vary arm parameters only (the move is fixed)
-ARM_ONLY = ("sensitivity",)
+REQUIRED = {"plan": ("goal",), "identify": ("data", "fit")}
+#: tasks whose cases vary arm parameters only (the move, or the measured data, is fixed; for
+#: identify the arm's values are the starting point and the values not fitted), with the
+#: options they may vary all the same
+ARM_ONLY = {"sensitivity": (), "identify": ("elements",)}
 
 
 def normalize(name):

@@ -29,7 +29,7 @@ from ..model.presets import load_arm
 from . import options as opts
 
 #: the tasks a study can run (the ``flexarm`` commands of the same name)
-TASKS = ("modes", "simulate", "plan", "sensitivity")
+TASKS = ("modes", "simulate", "plan", "lqr", "sensitivity", "identify")
 #: the Monte-Carlo distributions and their parameters
 DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"),
                  "lognormal": ("median", "sigma")}
@@ -63,7 +63,8 @@ class Study:
     source : str
         The study file, or ``"<dict>"``.
     move_digest : str
-        For ``sensitivity``: what identifies the move (its file's hash, or the plan options').
+        For ``sensitivity``: what identifies the move (its file's hash, or the plan options');
+        for ``identify``: the hash of the data files' contents.
     arms : dict
         With ``arm`` varied (a list of presets or files): label -> arm dict.
     """
@@ -111,7 +112,8 @@ class Study:
         -------
         dict
         """
-        fixed = {k: v for k, v in self.options.items() if k != "move"}   # the file: by digest
+        fixed = {k: v for k, v in self.options.items()
+                 if k not in ("move", "data")}   # the files: by digest
         return {"arm": self.arm, "task": self.task, "options": fixed, "move": self.move_digest,
                 **({"arms": self.arms} if self.arms else {})}
 
@@ -200,6 +202,8 @@ def load_study(source, base=None) -> Study:
                                   "(in [options] or varied)")
     if task == "sensitivity":
         _check_move(study, base, where)
+    if task == "identify":
+        _check_data(study, base, where)
     return study
 
 
@@ -249,9 +253,11 @@ def _varied_name(task, name, where, arm, seen):
         key = name.strip()
     elif opts.normalize(name) in opts.accepted(task):
         key = opts.normalize(name)
-        if task in opts.ARM_ONLY:
-            raise ModelInputError(f"study {where}: task {task} varies arm parameters only "
-                                  f"(its move is fixed), not option {name!r}")
+        if task in opts.ARM_ONLY and key not in opts.ARM_ONLY[task]:
+            fixed = "its move" if task == "sensitivity" else "its data"
+            also = "".join(f" and {k}" for k in opts.ARM_ONLY[task])
+            raise ModelInputError(f"study {where}: task {task} varies arm parameters{also} "
+                                  f"only ({fixed} is fixed), not option {name!r}")
     else:
         try:
             get_parameter(arm, name)
@@ -384,3 +390,18 @@ def _check_move(study, base, where):
         o["move"] = path
         with open(path, "rb") as f:
             study.move_digest = hashlib.sha256(f.read()).hexdigest()[:16]
+
+
+def _check_data(study, base, where):
+    """The identify task's measured data: CSV files (relative to base), keyed by content."""
+    paths, digest = [], hashlib.sha256()
+    for name in study.options["data"]:
+        path = name if os.path.isabs(name) else os.path.join(base, name)
+        if not os.path.isfile(path):
+            raise ModelInputError(f"study {where}: option data = {name!r}: file {path!r} "
+                                  "does not exist")
+        paths.append(path)
+        with open(path, "rb") as f:
+            digest.update(f.read())
+    study.options["data"] = paths
+    study.move_digest = digest.hexdigest()[:16]

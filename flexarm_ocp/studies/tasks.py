@@ -285,5 +285,36 @@ def _sensitivity(p, o, shared):
     return {k: _clean(v) for k, v in one.items()}, not one["message"], one["message"]
 
 
+def _lqr(p, o, shared):
+    from ..control.lqr_report import (closed_loop_check, lqr_design,   # python-control:
+                                      lqr_summary)                     # only for this task
+    arm = case_arm(p)
+    model = _model(arm, o)
+    period = o.get("control_period", 1e-3) if "control_period" in o else 1e-3
+    eq, res = lqr_design(model, o.get("at"), period, angle_tolerance=o.get("angle_tolerance"),
+                         tip_tolerance=o.get("tip_tolerance"), q_weights=o.get("q_weights"),
+                         r=o.get("r"))
+    summary = lqr_summary(arm, model, eq, res, period)
+    if o.get("simulate") is None:
+        return summary, True, ""
+    _, report = closed_loop_check(model, eq, res, o["simulate"],
+                                  o.get("offset", math.radians(10)), period)
+    summary.update(report)
+    return summary, "message" not in report, report.get("message", "")
+
+
+def _identify(p, o, shared):
+    from ..identification.identify import identify   # the fitter: only for this task
+    model_options = {k: o[k] for k in ("stiffening", "modes") if o.get(k) is not None}
+    res = identify(case_arm(p), list(o["data"]), o["fit"], signals=o.get("signals"),
+                   **model_options)
+    summary = res.summary()
+    # one column per fitted parameter besides the command line's list of rows
+    summary["estimate"] = {r["path"]: r["estimate"] for r in summary["parameters"]}
+    summary["standard_error"] = {r["path"]: r["standard_error"] for r in summary["parameters"]}
+    return summary, res.success, "" if res.success else f"IPOPT: {res.status}"
+
+
 #: task -> runner(payload, options, shared) -> (summary, success, message)
-RUNNERS = {"modes": _modes, "simulate": _simulate, "plan": _plan, "sensitivity": _sensitivity}
+RUNNERS = {"modes": _modes, "simulate": _simulate, "plan": _plan, "lqr": _lqr,
+           "sensitivity": _sensitivity, "identify": _identify}
