@@ -33,30 +33,81 @@ def _grid(quick):
     return study
 
 
-def _run(study, workers):
-    t0 = time.perf_counter()
-    res = fa.sweep(study, workers=workers)
-    wall = time.perf_counter() - t0
+def _row(res, workers, wall, extra=None):
     times = [r["case_time_s"] for r in res.rows]
     n = len(times)
     median = statistics.median(times)
-    overhead = (wall * workers - sum(times)) / n   # worker-seconds not spent in cases, per case
-    return res, {"what": f"plan grid, {workers} worker(s)", "cases": n, "wall_s": wall,
-                 "sum_case_s": sum(times), "median_case_s": median,
-                 "overhead_per_case_s": overhead, "overhead_pct_of_median": 100 * overhead / median,
-                 "ok": res.count("ok"), "failed": res.count("failed"),
-                 "error": res.count("error"), "engine": res.engine}
+    lost = (wall * workers - sum(times)) / n   # worker-seconds not spent in cases, per case
+    return {"what": f"plan grid, {workers} worker(s)", "cases": n, "wall_s": wall,
+            "sum_case_s": sum(times), "median_case_s": median, "idle_per_case_s": lost,
+            "ok": res.count("ok"), "failed": res.count("failed"), "error": res.count("error"),
+            "engine": res.engine, **(extra or {})}
+
+
+def _serial(study):
+    t0 = time.perf_counter()
+    res = fa.sweep(study, workers=1)
+    wall = time.perf_counter() - t0
+    r = _row(res, 1, wall)
+    r["engine_per_case_s"] = r["idle_per_case_s"]   # serially, all of it is the engine's
+    return res, r
+
+
+def _cluster(study, workers):
+    """The study on a local cluster made here (as the engine makes it), so that its start-up
+    is timed apart and Dask's task stream tells when each case ran on which worker."""
+    import logging
+
+    import distributed as dd
+    from flexarm_ocp.studies.tasks import WORKER_ENV
+    t0 = time.perf_counter()
+    cluster = dd.LocalCluster(n_workers=workers, processes=True, threads_per_worker=1,
+                              env=dict(WORKER_ENV), dashboard_address=None,
+                              silence_logs=logging.ERROR)
+    client = dd.Client(cluster)
+    startup = time.perf_counter() - t0
+    try:
+        with dd.get_task_stream(client) as ts:
+            t1 = time.perf_counter()
+            res = fa.sweep(study, client=client)
+            run = time.perf_counter() - t1
+    finally:
+        client.close()
+        cluster.close()
+    wall = time.perf_counter() - t0
+    spans = {}
+    for rec in ts.data:
+        for ss in rec["startstops"]:
+            if ss["action"] == "compute":
+                spans.setdefault(rec["worker"], []).append((ss["start"], ss["stop"]))
+    first = min(a for v in spans.values() for a, _ in v)
+    last = max(b for v in spans.values() for _, b in v)
+    gaps = tail = 0.0
+    for v in spans.values():
+        v.sort()
+        gaps += sum(max(b0 - a1, 0.0) for (_, a1), (b0, _) in zip(v, v[1:]))
+        tail += last - v[-1][1]
+    n = len(res.rows)
+    inside = sum(b - a for v in spans.values() for a, b in v) - sum(
+        r["case_time_s"] for r in res.rows)   # unpacking a case and its row on the worker
+    r = _row(res, workers, wall, {
+        "startup_s": startup, "run_s": run,
+        "dispatch_gap_per_case_s": gaps / n, "in_worker_per_case_s": inside / n,
+        "tail_idle_s": tail, "makespan_s": last - first})
+    r["engine_per_case_s"] = (gaps + inside) / n
+    return res, r
 
 
 def main(quick=False):
     study = _grid(quick)
-    res1, r1 = _run(study, 1)
-    res2, r2 = _run(study, 2)
+    res1, r1 = _serial(study)
+    res2, r2 = _cluster(study, 2)
     # timings, and the plan's message (it quotes the solve time), differ from run to run
     strip = lambda rows: [{k: v for k, v in r.items()
                            if not k.endswith("time_s") and k != "message"} for r in rows]
     same = strip(res1.rows) == strip(res2.rows)
     speedup = r1["wall_s"] / r2["wall_s"]
+    speedup_run = r1["wall_s"] / r2["run_s"]   # the cluster already running
     rows = [r1, r2]
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -81,21 +132,25 @@ def main(quick=False):
     targets = [
         {"what": "speed-up of 2 workers over 1 (2 cores)", "target": ">= 1.7",
          "measured": f"{speedup:.2f}", "met": speedup >= 1.7},
-        {"what": "engine overhead per case, % of the median case (2 workers)", "target": "< 5",
-         "measured": f"{r2['overhead_pct_of_median']:.1f}",
-         "met": r2["overhead_pct_of_median"] < 5},
+        {"what": "speed-up, cluster already started (a running cluster or --scheduler)",
+         "target": ">= 1.7", "measured": f"{speedup_run:.2f}", "met": speedup_run >= 1.7},
+        {"what": "engine overhead per case (dispatch gaps + unpacking on the worker), % of "
+                 "the median case (2 workers)", "target": "< 5",
+         "measured": f"{100 * r2['engine_per_case_s'] / r2['median_case_s']:.2f}",
+         "met": r2["engine_per_case_s"] < 0.05 * r2["median_case_s"]},
         {"what": "engine overhead per case, % of the median case (serial)", "target": "< 5",
-         "measured": f"{r1['overhead_pct_of_median']:.2f}",
-         "met": r1["overhead_pct_of_median"] < 5},
+         "measured": f"{100 * r1['engine_per_case_s'] / r1['median_case_s']:.2f}",
+         "met": r1["engine_per_case_s"] < 0.05 * r1["median_case_s"]},
         {"what": "rows of 1 and 2 workers identical (timings aside)", "target": "yes",
          "measured": "yes" if same else "no", "met": same},
         {"what": "Monte-Carlo study: 200 cases ok from one command", "target": "200",
          "measured": str(len(mc)), "met": len(mc) == 200 and done.returncode == 0},
     ]
-    return report("sweep", rows, ["what", "cases", "wall_s", "sum_case_s", "median_case_s",
-                                  "overhead_per_case_s", "overhead_pct_of_median", "ok",
-                                  "failed", "error", "residual_median_mm", "residual_p95_mm",
-                                  "residual_max_mm"], targets)
+    return report("sweep", rows, ["what", "cases", "wall_s", "startup_s", "run_s",
+                                  "sum_case_s", "median_case_s", "engine_per_case_s",
+                                  "dispatch_gap_per_case_s", "tail_idle_s", "idle_per_case_s",
+                                  "ok", "failed", "error", "residual_median_mm",
+                                  "residual_p95_mm", "residual_max_mm"], targets)
 
 
 if __name__ == "__main__":

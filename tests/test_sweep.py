@@ -300,3 +300,29 @@ def test_bad_command_line_battery(tmp_path, capsys):
     # out.csv exists and is not a sweep's output: resuming it is refused, the file untouched
     judge(["sweep", "study.toml", "--out", "out.csv", "--workers", "1"], tmp_path, capsys,
           says="--fresh")
+
+
+def test_cost_estimate_orders_the_planning_grid_like_its_measured_times():
+    """Longest-first scheduling: the estimate ranks the 90 cases of the planning grid as their
+    times in benchmarks/results/plan_grid.json do (Spearman rank correlation > 0.5), and puts
+    the two-link 8-element cases first."""
+    from pathlib import Path
+
+    from scipy.stats import spearmanr
+
+    from flexarm_ocp.studies.cases import expand
+    from flexarm_ocp.studies.tasks import cost_estimate, payload
+    root = Path(__file__).resolve().parents[1] / "benchmarks"
+    study = fa.load_study(root / "studies" / "plan_grid.toml")
+    params = {k for k in study.varied() if study.is_parameter(k)}
+    cases = [payload(study, c, params) for c in expand(study)]
+    measured = {(r["preset"], r["elements"], r["modes"] or 0, r["N"], r["T_over_Tmin"]):
+                r["total_s"] for r in json.loads((root / "results" / "plan_grid.json")
+                                                 .read_text())["rows"]}
+    pairs = [(cost_estimate(p), measured[(p["inputs"]["arm"], p["inputs"]["elements"],
+                                          p["inputs"]["modes"], p["inputs"]["intervals"],
+                                          float(p["inputs"]["duration"][1:]))]) for p in cases]
+    assert len(pairs) == 90
+    assert spearmanr(*zip(*pairs)).statistic > 0.5
+    top = max(cases, key=cost_estimate)["inputs"]
+    assert top["arm"] == "two-link" and top["elements"] == 8 and top["modes"] == 0

@@ -4,7 +4,8 @@ The default Dask engine is a :class:`~distributed.LocalCluster` of worker proces
 thread each, IPOPT and BLAS single-threaded through :data:`~.tasks.WORKER_ENV`); an existing
 cluster is reached through its scheduler's address or a :class:`~distributed.Client`.  Cases
 are plain data (:func:`~.tasks.payload`); the data every case shares (a sensitivity move) is
-scattered to the workers once.  Rows arrive as cases finish, in any order.
+scattered to the workers once.  On a cluster the cases are prioritised longest first by
+:func:`~.tasks.cost_estimate`.  Rows arrive as cases finish, in any order.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import os
 
 from ..core import interrupt
 from ..core.errors import FlexarmError
-from .tasks import WORKER_ENV, run_case
+from .tasks import WORKER_ENV, cost_estimate, run_case
 
 
 def default_workers() -> int:
@@ -101,7 +102,12 @@ def run(payloads, on_row, workers=None, scheduler=None, client=None, shared=None
 def _gather(dd, client, payloads, on_row, shared):
     """Submit the cases and hand each row to on_row as it arrives."""
     extra = {} if shared is None else {"shared": client.scatter(shared, broadcast=True)}
-    futures = client.map(run_case, payloads, pure=False, **extra)
+    # longest first (the scheduler runs higher priorities first): the last cases to start
+    # are short ones, so the workers finish together instead of one waiting on a long tail
+    order = sorted(range(len(payloads)), key=lambda i: cost_estimate(payloads[i]))
+    rank = {i: r for r, i in enumerate(order)}
+    futures = [client.submit(run_case, p, pure=False, priority=rank[i], **extra)
+               for i, p in enumerate(payloads)]
     which = {f.key: p for f, p in zip(futures, payloads)}
     try:
         for fut in dd.as_completed(futures):

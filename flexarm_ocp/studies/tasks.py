@@ -55,6 +55,40 @@ def payload(study, case, parameters):
             "index": case.index, "key": case.key}
 
 
+def cost_estimate(p) -> float:
+    """A relative cost of a case, to run the longest cases first (shorter tail on a cluster).
+
+    Solve and integration costs grow with the square of the coordinates and linearly with the
+    intervals, the simulated time and the robust instances; the constant does not matter, only
+    the order.
+
+    Parameters
+    ----------
+    p : dict
+        A :func:`payload`.
+
+    Returns
+    -------
+    float
+    """
+    o = {**p["options"], **{k: v for k, v in p["inputs"].items()
+                            if k not in p["parameters"] and k != "arm"}}
+    links = p["arm"].get("links", [{}])
+    elements = o.get("elements")
+    per_link = [2 * (o["modes"] if o.get("modes") else elements or link.get("elements", 4))
+                for link in links]
+    n = sum(per_link) + len(links)
+    weight = n * n * len(links)
+    if p["task"] == "plan":
+        weight *= float(o.get("intervals", 100)) * float(o.get("samples") or 1)
+        weight *= 3.0 if o.get("free_time") else 1.0
+    elif p["task"] == "simulate":
+        weight *= float(o.get("t_final", 2.0))
+    elif p["task"] == "lqr" and o.get("simulate"):
+        weight *= float(o["simulate"])
+    return float(weight)
+
+
 @functools.lru_cache(maxsize=8)
 def cached_model(arm_json, stiffening, modes):
     """The model of an arm, built once per worker process.
