@@ -14,7 +14,8 @@ Every law is the same arithmetic as its Python class:
 * incremental (:class:`~flexarm_ocp.control.controllers.IncrementalFeedbackController`):
   τ_k = sat(τ* + δτ_{k−1} − K_τ δτ_{k−1} − K δx_k);
 * sampled LQG (:class:`~flexarm_ocp.control.controllers.SampledLQGController`): the Kalman
-  filter in the filter coordinates z = T⁻¹ δx with its covariance recursion (Joseph form), from
+  filter in the filter coordinates z = T⁻¹ δx with its covariance recursion (the Python class's
+  Joseph form written as P − M C P, its value at the optimal gain, on one triangle), from
   the raw measurements y; once the gain has converged (to 1e-13, a sample count found at
   generation time) the recursion stops and the last gain is kept;
 * plan tracker (:class:`~flexarm_ocp.control.tracking.PlanTracker`): its reference and

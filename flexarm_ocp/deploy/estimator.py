@@ -55,11 +55,11 @@ def gain_freeze(ctrl):
 
 _LQG_STEP = """\
   int i, j, m;
-  double y[PFX_NY], r[PFX_NY], zp[PFX_NX], du[PFX_NU];
+  double y[PFX_NY], r[PFX_NY], zp[PFX_NX], du[PFX_NU], CP[PFX_NY * PFX_NX];
   (void)t;
   for (i = 0; i < PFX_NY; ++i) y[i] = in[i] - PFX_Y_EQ[i];
   if (s->k < PFX_FREEZE) {            /* gain M = P C' (C P C' + V)^-1 */
-    double CP[PFX_NY * PFX_NX], S[PFX_NY * PFX_NY], L[PFX_NY * PFX_NY];
+    double S[PFX_NY * PFX_NY], L[PFX_NY * PFX_NY];
     for (i = 0; i < PFX_NY; ++i)
       for (j = 0; j < PFX_NX; ++j) {
         double v = 0.0;
@@ -107,32 +107,13 @@ _LQG_STEP = """\
     for (m = 0; m < PFX_NY; ++m) v += s->M[i * PFX_NY + m] * r[m];
     zp[i] = v;
   }
-  if (s->k < PFX_FREEZE) {            /* P = (I - M C) P (I - M C)' + M V M' */
-    double IMC[PFX_NX * PFX_NX], T1[PFX_NX * PFX_NX], MV[PFX_NX * PFX_NY];
-    for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NX; ++j) {
-        double v = (i == j) ? 1.0 : 0.0;
-        for (m = 0; m < PFX_NY; ++m) v -= s->M[i * PFX_NY + m] * PFX_C[m * PFX_NX + j];
-        IMC[i * PFX_NX + j] = v;
-      }
-    for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NX; ++j) {
-        double v = 0.0;
-        for (m = 0; m < PFX_NX; ++m) v += IMC[i * PFX_NX + m] * s->P[m * PFX_NX + j];
-        T1[i * PFX_NX + j] = v;
-      }
-    for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NY; ++j) {
-        double v = 0.0;
-        for (m = 0; m < PFX_NY; ++m) v += s->M[i * PFX_NY + m] * PFX_V[m * PFX_NY + j];
-        MV[i * PFX_NY + j] = v;
-      }
-    for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NX; ++j) {
-        double v = 0.0;
-        for (m = 0; m < PFX_NX; ++m) v += T1[i * PFX_NX + m] * IMC[j * PFX_NX + m];
-        for (m = 0; m < PFX_NY; ++m) v += MV[i * PFX_NY + m] * s->M[j * PFX_NY + m];
+  if (s->k < PFX_FREEZE) {            /* P+ = P - M (C P), upper triangle, mirrored */
+    for (i = 0; i < PFX_NX; ++i)        /* (= the Joseph form at the optimal gain M) */
+      for (j = i; j < PFX_NX; ++j) {
+        double v = s->P[i * PFX_NX + j];
+        for (m = 0; m < PFX_NY; ++m) v -= s->M[i * PFX_NY + m] * CP[m * PFX_NX + j];
         s->P[i * PFX_NX + j] = v;
+        s->P[j * PFX_NX + i] = v;
       }
   }
   for (i = 0; i < PFX_NU; ++i) {        /* u = sat(tau* - K z) */
@@ -150,8 +131,8 @@ _LQG_STEP = """\
     for (m = 0; m < PFX_NU; ++m) w += PFX_B[i * PFX_NU + m] * du[m];
     s->z[i] = w;
   }
-  if (s->k < PFX_FREEZE) {            /* P = A P A' + W, symmetrized */
-    double T1[PFX_NX * PFX_NX], P2[PFX_NX * PFX_NX];
+  if (s->k < PFX_FREEZE) {            /* P = A P A' + W: upper triangle, mirrored */
+    double T1[PFX_NX * PFX_NX];
     for (i = 0; i < PFX_NX; ++i)
       for (j = 0; j < PFX_NX; ++j) {
         double v = 0.0;
@@ -159,14 +140,12 @@ _LQG_STEP = """\
         T1[i * PFX_NX + j] = v;
       }
     for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NX; ++j) {
-        double v = PFX_W[i * PFX_NX + j];
+      for (j = i; j < PFX_NX; ++j) {
+        double v = 0.5 * (PFX_W[i * PFX_NX + j] + PFX_W[j * PFX_NX + i]);
         for (m = 0; m < PFX_NX; ++m) v += T1[i * PFX_NX + m] * PFX_A[j * PFX_NX + m];
-        P2[i * PFX_NX + j] = v;
+        s->P[i * PFX_NX + j] = v;
+        s->P[j * PFX_NX + i] = v;
       }
-    for (i = 0; i < PFX_NX; ++i)
-      for (j = 0; j < PFX_NX; ++j)
-        s->P[i * PFX_NX + j] = 0.5 * (P2[i * PFX_NX + j] + P2[j * PFX_NX + i]);
   }
   s->k++;
 """
@@ -223,7 +202,8 @@ def lqg(ctrl, model, offset):
         ("PFX_XHAT0", ctrl.x_hat0), ("PFX_T", ctrl.transform), ("PFX_X_EQ", ctrl.x_eq),
         ("PFX_Y_EQ", ctrl.y_eq), ("PFX_TAU_EQ", ctrl.tau_eq), ("PFX_LIMIT", ctrl.limits)])
     data = f"#define PFX_FREEZE {freeze}L\n" + data
-    desc = ("sampled LQG: Kalman filter (current-estimate form, Joseph covariance update) on the "
+    desc = ("sampled LQG: Kalman filter (current-estimate form; the covariance update "
+            "P - M C P, the Joseph form's value at the optimal gain, on the upper triangle) on the "
             "raw measurements y, then tau = sat(tau* - K x^); the covariance recursion stops "
             f"after PFX_FREEZE = {freeze} samples, when the gain has converged to "
             f"{GAIN_TOLERANCE:g} (relative)")
