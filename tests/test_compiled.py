@@ -43,6 +43,29 @@ def test_compiled_runs_equal_the_virtual_machine(cache):
 
 
 @needs_cc
+def test_large_sources_compile_at_O0_with_the_same_numbers(cache, monkeypatch):
+    """The size rule: above LARGE_SOURCE characters the source is built with FLAGS_LARGE; the
+    radau5 run is the virtual machine's to round-off either way."""
+    model = FlexibleArmModel("lab-rig", elements=3)
+    ref = simulate(model, 0.05, torque=0.05, method="radau5")
+    calls = []
+    run = compiled.subprocess.run
+
+    def spy(cmd, *args, **kwargs):
+        calls.append(cmd)
+        return run(cmd, *args, **kwargs)
+    monkeypatch.setattr(compiled.subprocess, "run", spy)
+    monkeypatch.setattr(compiled, "LARGE_SOURCE", 0)   # every source counts as large
+    out = simulate(model, 0.05, torque=0.05, method="radau5", compiled=True)
+    builds = [c for c in calls if "-shared" in c]
+    assert builds and all("-O0" in c and "-O2" not in c for c in builds)
+    assert out.stats["compiled"] and np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
+    assert compiled.flags_for("x" * 10) == compiled.FLAGS_LARGE
+    monkeypatch.setattr(compiled, "LARGE_SOURCE", 1_000_000)
+    assert compiled.flags_for("x" * 10) == compiled.FLAGS
+
+
+@needs_cc
 def test_python_driven_runs_are_not_compiled_and_say_so(cache):
     model = FlexibleArmModel("lab-rig", elements=1)
     res = simulate(model, 0.05, torque=lambda t, x: [0.01], compiled=True)

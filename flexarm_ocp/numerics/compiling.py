@@ -36,6 +36,27 @@ import casadi as ca
 from ..core.errors import FlexarmError
 
 FLAGS = ["-O2", "-fPIC", "-shared"]
+#: sources longer than this (characters) are compiled with :data:`FLAGS_LARGE`: gcc's optimizer
+#: time grows faster than the length of one straight-line function (measured, a 5 MB Jacobian of
+#: the two-link arm at 2 x 16 elements: 56 s at -O2, 40 s at -O1, 14 s at -O0), and such large
+#: functions are the Jacobians the integrators evaluate rarely (simplified Newton reuses them)
+LARGE_SOURCE = 1_000_000
+FLAGS_LARGE = ["-O0", "-fPIC", "-shared"]
+
+
+def flags_for(source):
+    """The compiler flags of a generated source (by its length).
+
+    Parameters
+    ----------
+    source : str
+        The C source.
+
+    Returns
+    -------
+    list of str
+    """
+    return FLAGS_LARGE if len(source) > LARGE_SOURCE else FLAGS
 
 
 class CompilerError(FlexarmError):
@@ -138,7 +159,8 @@ def _build(cc, source, lib):
         src = Path(tmp) / "code.c"
         src.write_text(source)
         part = Path(tmp) / "code.so"
-        done = subprocess.run([cc, *FLAGS, str(src), "-o", str(part)], capture_output=True,
+        done = subprocess.run([cc, *flags_for(source), str(src), "-o", str(part)],
+                              capture_output=True,
                               text=True, timeout=600)
         if done.returncode != 0:
             raise CompilerError(f"{cc} failed on the generated code: "
@@ -182,7 +204,7 @@ def compile_function(fn, jacobian=True):
     except RuntimeError as exc:
         raise CompilerError(f"{fn.name()} cannot be generated as C (does it call Python?): "
                             f"{' '.join(str(exc).split())[:200]}") from None
-    key = hashlib.sha256("|".join([source, " ".join(FLAGS), _compiler_identity(cc)])
+    key = hashlib.sha256("|".join([source, " ".join(flags_for(source)), _compiler_identity(cc)])
                          .encode()).hexdigest()[:20]
     lib = cache_dir() / f"{fn.name()}_{key}.so"
     try:
