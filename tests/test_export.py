@@ -154,8 +154,8 @@ def test_export_refuses_what_it_cannot_export(lab, tmp_path):
 
 
 def test_cli_bad_input(tmp_path, capsys, lab_plan):
-    judge(["export", "mpc", "lab-rig", "--out", "o"], tmp_path, capsys,
-          says=("KIND 'mpc'", "lqr", "lqg", "tracker"))
+    judge(["export", "nmpc", "lab-rig", "--out", "o"], tmp_path, capsys,
+          says=("KIND 'nmpc'", "lqr", "lqg", "tracker", "mpc"))
     judge(["export", "tracker", "lab-rig", "--elements", "2", "--out", "o", "--plan",
            "missing.csv"], tmp_path, capsys, says=("missing.csv", "cannot read"))
     judge(["export", "plan", "lab-rig", "--elements", "2", "--out", "o"], tmp_path, capsys,

@@ -4,14 +4,15 @@ from __future__ import annotations
 import math
 import os
 
-from .common import (UsageError, add_model_options, build_model, parse_angle, positive_float,
-                     print_json)
+from .common import (UsageError, add_model_options, build_model, number_list, parse_angle,
+                     positive_float, positive_int, print_json)
 
 #: the kinds of export, with what they are
 KINDS = {"lqr": "sampled LQR state feedback (no torque-rate weight)",
          "incremental": "torque-rate-weighted sampled LQR (incremental law)",
          "lqg": "sampled LQG: Kalman filter on encoders and root strain + LQR",
          "tracker": "plan tracker: plan feedforward + LQR feedback (needs --plan)",
+         "mpc": "linear MPC regulator: condensed QP solved by generated qrqp",
          "plan": "a plan's torque/angle table with its interpolation (needs --plan)",
          "model": "the model's fixed-step integrator step alone"}
 
@@ -49,6 +50,14 @@ def add_parser(sub, arm_argument):
                    help="length of the test program's run in s (default 2)")
     p.add_argument("--offset", type=parse_angle, default=math.radians(5), metavar="ANGLE",
                    help="initial joint offset of the test run (default 5deg)")
+    p.add_argument("--horizon", type=positive_int("--horizon"), default=50, metavar="N",
+                   help="mpc: prediction horizon in samples (default 50)")
+    p.add_argument("--torque-limit", type=number_list("--torque-limit", "N m", minimum=0.0,
+                                                      allow_inf=True), metavar="NM",
+                   help="mpc: hard torque bound per joint (default the arm's limits)")
+    p.add_argument("--deflection-limit", type=number_list("--deflection-limit", "m",
+                                                          minimum=0.0), metavar="M",
+                   help="mpc: soft bound on each link's tip deflection in m (default none)")
     p.add_argument("--check", action="store_true", help="compile (-std=c99 -Wall -Wextra "
                    "-Werror), run the test program and compare it with Python")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -74,6 +83,22 @@ def _plan_table(args, model):
                          f"'{model.arm.name}' with these model options ({model.nx}); give the "
                          "arm, --elements and --modes the plan was made with")
     return PlanTable(model, d["t"], d["x"], d["tau"])
+
+
+def _per_joint(values, n, option):
+    if values is None or len(values) in (1, n):
+        return None if values is None else (values[0] if len(values) == 1 else values)
+    raise UsageError(f"{option} has {len(values)} values: give one, or one per joint ({n})")
+
+
+def _mpc(args, model, T):
+    from ..control.mpc import mpc                  # heavy, as in run()
+    n = model.n_joints
+    if args.horizon > 500:
+        raise UsageError(f"--horizon {args.horizon} is not allowed: must be from 1 to 500")
+    return mpc(model, horizon=args.horizon, control_period=T,
+               torque_limit=_per_joint(args.torque_limit, n, "--torque-limit"),
+               deflection_limit=_per_joint(args.deflection_limit, n, "--deflection-limit"))
 
 
 def run(args) -> int:
@@ -110,6 +135,8 @@ def run(args) -> int:
         obj = lqg(model, control_period=T)
     elif args.kind == "model":
         obj = model
+    elif args.kind == "mpc":
+        obj = _mpc(args, model, T)
     else:
         table = _plan_table(args, model)
         obj = table if args.kind == "plan" else plan_tracker(table, model, control_period=T)

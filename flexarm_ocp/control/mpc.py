@@ -22,6 +22,7 @@ Gauss–Newton step.  Per-step figures on the full plant: docs/validation.md §V
 """
 from __future__ import annotations
 
+import copy
 import time
 import warnings
 
@@ -128,6 +129,90 @@ class MPCController:
         self.log_slack.append(slack)
         return u
 
+    def linear_qp(self):
+        """The condensed QP of linear MPC as affine maps of ζ0 = [Π (x − x*); δτ_{k−1}].
+
+        Each sample solves min ½ vᵀ H v + gᵀ v, lbx ≤ v ≤ ubx, lba ≤ A v ≤ uba with
+        g = g_map ζ0 + g_offset, lba = lba_map ζ0 + lba_offset, uba = uba_map ζ0 + uba_offset
+        (rows without a bound have a zero map and an infinite offset), v = [Δ_0..Δ_{N−1};
+        slacks], and applies τ = sat(τ* + δτ_{k−1} + Δ_0) (docs/formulation.md §F12).
+
+        Returns
+        -------
+        dict
+            ``H``, ``A``, ``g_map``, ``g_offset``, ``lba_map``, ``lba_offset``, ``uba_map``,
+            ``uba_offset``, ``lbx``, ``ubx``, ``shift`` (warm start x0 = v[shift]),
+            ``projection`` Π, ``x_eq``, ``tau_eq``, ``limits``, ``gain`` K and
+            ``torque_gain`` K_τ (the fallback law), ``reference`` and ``estimator`` (bool:
+            whether the controller tracks a plan or reads measurements), ``solver`` (the QP
+            solver's name).
+
+        Raises
+        ------
+        ModelInputError
+            For ``kind='nmpc'`` (its QP is relinearized at every sample).
+        """
+        e = self._p["engine"]
+        if self.kind != "linear":
+            raise ModelInputError("linear_qp: only kind='linear' has a fixed condensed QP; "
+                                  "the real-time iteration relinearizes it every sample")
+        q, N, nu, ns = e.qp, e.N, e.nu, e.ns
+        na, nv = q.na, e.H.shape[0]
+        g_map = np.zeros((nv, na))
+        g_map[:N * nu] = q.F
+        g_off = np.concatenate([np.zeros(N * nu), e._g_slack])
+        lmaps, lo, umaps, hi = [], [], [], []
+        if e._tau:
+            held = np.zeros((N * nu, na))
+            held[:, na - nu:] = -np.tile(np.eye(nu), (N, 1))
+            lmaps.append(held)
+            umaps.append(held)
+            lo.append(e.lo_tau)
+            hi.append(e.hi_tau)
+        if ns:
+            M = -(q.Cbar @ q.Omega)
+            zero = np.zeros_like(M)
+            lmaps += [M, zero]
+            umaps += [zero, M]
+            lo += [e.lo_soft, np.full(N * ns, -np.inf)]
+            hi += [np.full(N * ns, np.inf), e.hi_soft]
+        stack = (lambda parts: np.vstack(parts) if parts else np.zeros((0, na)))
+        flat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0))
+        return {"H": e.H, "A": e.A, "g_map": g_map, "g_offset": g_off,
+                "lba_map": stack(lmaps), "lba_offset": flat(lo), "uba_map": stack(umaps),
+                "uba_offset": flat(hi), "lbx": e.lbx, "ubx": e.ubx, "shift": e.shift,
+                "projection": self._p["Pi"], "x_eq": self.x_eq, "tau_eq": self.tau_eq,
+                "limits": self.limits, "gain": self.design.gain,
+                "torque_gain": self.design.torque_gain, "reference": e.reference is not None,
+                "estimator": self._p["observer"] is not None, "solver": e.solver.solver}
+
+    def with_solver(self, solver, warm_start=True):
+        """The same linear MPC with another QP solver (a fresh, reset controller).
+
+        Parameters
+        ----------
+        solver : str
+            A key of :data:`~flexarm_ocp.control.mpc_qp.QP_SOLVERS` available in this
+            CasADi build.
+        warm_start : bool, optional
+            Warm-start each QP from the last solution (default) or start it from zero.
+
+        Returns
+        -------
+        MPCController
+
+        Raises
+        ------
+        ModelInputError
+            For ``kind='nmpc'`` or an unknown solver.
+        """
+        if self.kind != "linear":
+            raise ModelInputError("with_solver: only kind='linear' is supported")
+        engine = copy.copy(self._p["engine"])
+        engine.solver = QPSolver(engine.H, engine.A, solver, shift=engine.shift,
+                                 warm_start=warm_start)
+        return MPCController(dict(self._p, engine=engine))
+
     def timing(self):
         """Median, 99th percentile and maximum of the per-sample wall time (s).
 
@@ -181,7 +266,8 @@ class _LinearEngine:
                                            + np.arange(N * nu) % nu),
                                 N * nu + np.minimum(np.arange(N * ns) + ns, N * ns - ns
                                                     + np.arange(N * ns) % ns)])
-        self.solver = QPSolver(H, A, solver, shift=shift.astype(int))
+        self.H, self.A, self.shift = H, A, shift.astype(int)
+        self.solver = QPSolver(H, A, solver, shift=self.shift)
         self.nu, self.ns, self.na, self.N, self.T = nu, ns, na, N, T
         self.reference = reference
 

@@ -164,6 +164,9 @@ class QPSolver:
         A key of :data:`QP_SOLVERS` available in this CasADi build.
     shift : ndarray of int, optional
         Warm start x0 = v[shift] from the last solution v (default: v itself).
+    warm_start : bool, optional
+        Start each solve from the last solution and its multipliers (default); False: from
+        zero (qrqp cycles from some dual warm starts, docs/validation.md §V36).
 
     Attributes
     ----------
@@ -171,7 +174,7 @@ class QPSolver:
         Wall time of each solve (s).
     """
 
-    def __init__(self, H, A, solver="qpoases", shift=None):
+    def __init__(self, H, A, solver="qpoases", shift=None, warm_start=True):
         if solver not in QP_SOLVERS:
             raise ModelInputError(f"solver = {solver!r} is not allowed: use one of "
                                   + ", ".join(QP_SOLVERS))
@@ -189,6 +192,7 @@ class QPSolver:
             self._conic(h=self._H, a=self._A, g=np.zeros(self.n))   # the first call prints
         self.solver = solver
         self.shift = None if shift is None else np.asarray(shift, dtype=int)
+        self.warm_start = bool(warm_start)
         self.solve_times = []
         self.reset()
 
@@ -226,7 +230,7 @@ class QPSolver:
         self.solve_times.append(time.perf_counter() - t0)
         v = np.asarray(r["x"]).ravel()
         ok = bool(self._conic.stats().get("success", True)) and np.all(np.isfinite(v))
-        if ok:
+        if ok and self.warm_start:
             self._x = v if self.shift is None else v[self.shift]
             self._lx = np.asarray(r["lam_x"]).ravel()
             self._la = np.asarray(r["lam_a"]).ravel()

@@ -43,6 +43,11 @@ class CheckResult:
         simulate's message when it failed, else "".
     timing : dict or None
         Per-call costs measured by the timing program (µs), when asked for.
+    reference_difference : float or None
+        MPC: max |Python loop − loop of the controller with its own QP solver| (the twin
+        solves with the generated solver; docs/validation.md §V36).
+    python_failures : int or None
+        MPC: samples of the Python twin whose QP failed.
     """
 
     compile_seconds: float
@@ -52,6 +57,8 @@ class CheckResult:
     simulate_difference: float | None
     simulate_message: str
     timing: dict | None
+    reference_difference: float | None = None
+    python_failures: int | None = None
 
 
 def build(directory, name, sources, out):

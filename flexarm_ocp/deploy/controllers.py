@@ -27,10 +27,12 @@ from __future__ import annotations
 
 from ..control.controllers import (IncrementalFeedbackController, SampledLQGController,
                                    StateFeedbackController)
+from ..control.mpc import MPCController
 from ..control.tracking import PlanTracker
 from ..core.errors import FlexarmError
 from .cdata import c_array
 from .estimator import lqg
+from .mpc_export import mpc_controller
 from .spec import CController, fresh, start
 
 _GAINS = """\
@@ -197,6 +199,7 @@ EXPORTERS = [
     (StateFeedbackController, state_feedback),
     (SampledLQGController, lqg),
     (PlanTracker, tracker),
+    (MPCController, mpc_controller),
 ]
 
 

@@ -27,7 +27,7 @@ from ..model.lagrangian import FlexibleArmModel
 from ..planning.result import PlanResult
 from ..simulation.radau import NEWTON_LIMIT
 from . import templates as tpl
-from .check import CheckResult, check_export
+from .check import CheckResult, check_export, python_loop
 from .controllers import INTERP, exporter_for
 from .plans import PlanTable, plan_export
 from .plant import plant_step
@@ -36,7 +36,7 @@ from .sources import generate
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,39}$")
 _METHOD_NAMES = {"radau": "Radau IIA (order 5, L-stable)", "rk4": "RK4"}
 _DEFAULT_NAMES = {"state_feedback": "feedback", "incremental": "incremental", "lqg": "lqg",
-                  "tracker": "tracker", "plan": "plan", "model": "model"}
+                  "tracker": "tracker", "plan": "plan", "model": "model", "mpc": "mpc"}
 
 
 @dataclass
@@ -50,7 +50,7 @@ class ExportResult:
     name : str
         Prefix of every C identifier and file.
     kind : str
-        "state_feedback", "incremental", "lqg", "tracker", "plan" or "model".
+        "state_feedback", "incremental", "lqg", "tracker", "mpc", "plan" or "model".
     files : list of str
         The files written.
     period : float
@@ -95,6 +95,9 @@ class ExportResult:
             c = self.check
             out.update(compile_s=c.compile_seconds, max_difference=c.max_difference,
                        simulate_difference=c.simulate_difference, timing_us=c.timing)
+            if c.reference_difference is not None:
+                out.update(reference_difference=c.reference_difference,
+                           python_failures=c.python_failures)
         return out
 
 
@@ -111,7 +114,7 @@ def _resolve(obj, model, period):
     if exporter is None:
         raise FlexarmError(f"export_c cannot export a {type(obj).__name__}: give an LQRResult, "
                            "LQGResult, a digital controller (state feedback, incremental, "
-                           "sampled LQG, plan tracker), a PlanResult or a FlexibleArmModel")
+                           "sampled LQG, plan tracker, linear MPC), a PlanResult or a FlexibleArmModel")
     if model is None:
         raise FlexarmError("export_c needs model=: the FlexibleArmModel the controller was "
                            "designed on (its step is exported and closes the test loop)")
@@ -233,6 +236,11 @@ def export_c(obj, directory, name=None, check=False, model=None, *, period=1e-3,
                 torque_fn, sim_ctrl = (lambda t, x: test_tau), None
             result.check = check_export(tmp, name, sources, plant.function, x0, steps, T,
                                         torque_fn, model, sim_ctrl, timing=timing)
+            if ctrl is not None and "reference" in ctrl.extra:   # MPC: its own QP solver too
+                ref = python_loop(plant.function, x0, steps, T, ctrl.extra["reference"]())
+                result.check.reference_difference = float(np.max(np.abs(
+                    ref - result.check.python_loop)))
+                result.check.python_failures = int(getattr(torque_fn, "failures", 0))
         _replace(tmp, target)
     finally:
         if tmp.exists():
@@ -263,7 +271,8 @@ def _model_torque(model, x0, torque):
 
 def _write(folder, name, kind, ctrl, plan, model, plant, functions, x0, steps, test_tau):
     """Write every file of the export into ``folder``; returns the file names."""
-    sizes = generate(functions, folder, f"{name}_casadi")
+    extra = ctrl.extra.get("functions", lambda _: [])(name) if ctrl is not None else []
+    sizes = generate(functions + extra, folder, f"{name}_casadi")[:len(functions)]
     info = {"title": f"{kind} export of arm '{model.arm.name}' ({model!r}), sample period "
                      f"{plant.period!r} s.", "kind": kind, "nx": model.nx,
             "nu": model.n_joints, "period": plant.period,
@@ -289,7 +298,9 @@ def _write(folder, name, kind, ctrl, plan, model, plant, functions, x0, steps, t
     texts[f"{name}_test.c"] = tpl.test_program(kind, x0, steps, test_tau, model.state_names,
                                                model.input_names)
     texts[f"{name}_bench.c"] = tpl.bench_program(kind, x0, tau_b,
-                                                 ctrl.warmup if ctrl else 0, cycle)
+                                                 ctrl.warmup if ctrl else 0, cycle,
+                                                 **(ctrl.extra.get("bench", {}) if ctrl
+                                                    else {}))
     texts["Makefile"] = tpl.makefile(lib)
     texts["CMakeLists.txt"] = tpl.cmakelists(lib)
     for fname, text in texts.items():

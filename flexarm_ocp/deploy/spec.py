@@ -18,7 +18,7 @@ class CController:
     Attributes
     ----------
     kind : str
-        "state_feedback", "incremental", "lqg" or "tracker".
+        "state_feedback", "incremental", "lqg", "tracker" or "mpc".
     description : str
         One paragraph for the header: the law and its inputs.
     input_name : str

@@ -243,7 +243,7 @@ def test_program(kind, x0, steps, tau=None, state_names=(), input_names=()):
             "      return 1;\n    }\n  }\n  return 0;\n}\n")
 
 
-def bench_program(kind, x0, tau, warmup, cycle):
+def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, samples=1000):
     """``PFX_bench.c``: per-call cost of the model step and of the controller (or plan) step,
     measured in C (best of several timing loops), printed as one JSON object.
 
@@ -257,6 +257,12 @@ def bench_program(kind, x0, tau, warmup, cycle):
         Controller samples before its steady cost is timed (the LQG's recursion).
     cycle : int
         Samples after which the controller's time wraps to 0 (plan tables are exercised).
+    calls : int, optional
+        Controller calls per steady timing loop.
+    restarts : int, optional
+        Runs of ``samples`` samples from ``PFX_init`` in the first-samples timing loop.
+    samples : int, optional
+        Samples per run of that loop.
 
     Returns
     -------
@@ -284,17 +290,19 @@ def bench_program(kind, x0, tau, warmup, cycle):
                 "for (i = 0; i < PFX_NX; ++i) in[i] = PFX_B_X0[i];")
         text += (f"  {fill}\n  steady = 1e300;\n  for (r = 0; r < 3; ++r) {{\n"
                  f"    PFX_init(&s);\n    for (k = 0; k < {warmup}L; ++k) "
-                 "PFX_step(&s, 0.0, in, u);\n    n = 1000000;\n    t0 = PFX_now();\n"
+                 "PFX_step(&s, 0.0, in, u);\n"
+                 f"    n = {int(calls)};\n    t0 = PFX_now();\n"
                  "    for (k = 0; k < n; ++k) {\n"
                  "      in[0] += 1e-9;\n"
                  f"      PFX_step(&s, (double)(k % {cycle}L) * PFX_PERIOD, in, u);\n"
                  "      sink += u[0];\n    }\n    dt = (PFX_now() - t0) / n;\n"
                  "    if (dt < steady) steady = dt;\n  }\n"
                  "  first = 1e300;\n  for (r = 0; r < 3; ++r) {\n    t0 = PFX_now();\n"
-                 "    for (n = 0; n < 200; ++n) {\n      PFX_init(&s);\n"
-                 "      for (k = 0; k < 1000; ++k) {\n        in[0] += 1e-9;\n"
+                 f"    for (n = 0; n < {int(restarts)}; ++n) {{\n      PFX_init(&s);\n"
+                 f"      for (k = 0; k < {int(samples)}; ++k) {{\n        in[0] += 1e-9;\n"
                  "        PFX_step(&s, (double)k * PFX_PERIOD, in, u);\n        sink += u[0];\n"
-                 "      }\n    }\n    dt = (PFX_now() - t0) / 200000.0;\n"
+                 "      }\n    }\n"
+                 f"    dt = (PFX_now() - t0) / {float(samples) * int(restarts)!r};\n"
                  "    if (dt < first) first = dt;\n  }\n"
                  "  printf(\"{\\\"model_step_us\\\": %.6g, \\\"controller_step_us\\\": %.6g, "
                  "\\\"controller_first_1000_us\\\": %.6g}\\n\", best * 1e6, steady * 1e6, "

@@ -1,0 +1,100 @@
+"""Generated C of linear MPC (docs/validation.md §V36): the compiled closed loop equals the
+Python loop of the same controller solved by qrqp, and the default qpOASES controller's loop;
+no dynamic memory; nmpc refused; the CLI kind ``mpc``."""
+import json
+import re
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+import flexarm_ocp as fa
+from flexarm_ocp.core.errors import FlexarmWarning
+from flexarm_ocp.deploy.check import build
+from battery import judge
+
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                              reason="no C compiler")
+LIMIT = 0.01       # N m: active from the test's 0.1 rad offset (unconstrained peak 0.022 N m)
+
+
+@pytest.fixture(scope="module")
+def lab():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fa.FlexibleArmModel("lab-rig", modes=2)
+
+
+@needs_cc
+def test_c_mpc_loop_equals_python_with_active_torque_limit(lab, tmp_path):
+    ctrl = fa.mpc(lab, torque_limit=LIMIT, horizon=50)
+    res = fa.export_c(ctrl, tmp_path / "mpc", check=True, model=lab)
+    c = res.check
+    assert res.kind == "mpc" and res.steps == 1000           # 2 s at the MPC's 2 ms
+    assert c.max_difference < 1e-10, c.max_difference
+    assert c.python_failures == 0
+    u = c.c_loop[:, -1]
+    assert np.abs(u).max() <= LIMIT * (1 + 1e-12)
+    assert np.sum(np.abs(u) >= LIMIT * (1 - 1e-12)) >= 10  # the limit is active
+    assert np.ptp(c.c_loop[:, 1]) > 0.09                   # the arm moved back from 0.1 rad
+    # independent solver: the default controller (qpOASES) gives the same loop
+    assert c.reference_difference < 1e-9, c.reference_difference
+    assert c.simulate_difference is not None and c.simulate_difference < 1e-4
+    assert c.compile_seconds < 60
+    summary = res.summary()
+    assert summary["reference_difference"] == c.reference_difference
+
+
+def test_export_refuses_nmpc_and_tracking_mpc(lab, tmp_path):
+    nmpc = fa.mpc(lab, kind="nmpc", horizon=10, torque_limit=LIMIT)
+    with pytest.raises(fa.FlexarmError, match=r"kind='nmpc'.*relinearizes.*kind='linear'"):
+        fa.export_c(nmpc, tmp_path / "n", model=lab)
+    est = fa.lqg(lab, control_period=2e-3)
+    with pytest.raises(fa.FlexarmError, match="without reference= and estimator="):
+        fa.export_c(fa.mpc(lab, estimator=est, horizon=10), tmp_path / "e", model=lab)
+    other = fa.FlexibleArmModel("lab-rig", modes=1)
+    with pytest.raises(fa.FlexarmError, match="reads 6 states but the model has 4"):
+        fa.export_c(fa.mpc(lab, horizon=10), tmp_path / "o", model=other)
+    assert not any(tmp_path.iterdir())
+
+
+@needs_cc
+def test_mpc_sources_have_no_dynamic_memory_and_compile_strictly(lab, tmp_path):
+    with pytest.warns(FlexarmWarning, match="qrqp may cycle"):
+        res = fa.export_c(fa.mpc(lab, torque_limit=LIMIT, deflection_limit=6e-3, horizon=20),
+                          tmp_path / "m", name="rig", model=lab)
+    alloc = re.compile(r"\b(malloc|calloc|realloc|free)\s*\(")
+    for p in res.directory.glob("*.[ch]"):
+        assert not alloc.search(p.read_text()), p.name
+    src = (res.directory / "rig_casadi.c").read_text()
+    assert "rig_mpc_qp" in src and "qrqp" in src
+    header = (res.directory / "rig.h").read_text()
+    assert "linear MPC, horizon 20" in header and "failures" in header
+    # 20 increments + 20 slacks; 20 torque rows + 2 x 20 soft rows
+    assert "#define rig_NV 40" in (res.directory / "rig.c").read_text()
+    assert "#define rig_NC 60" in (res.directory / "rig.c").read_text()
+    test, bench, seconds = build(res.directory, "rig", ["rig.c", "rig_model.c",
+                                                        "rig_casadi.c"], tmp_path)
+    assert test.exists() and bench.exists() and seconds < 60
+
+
+@needs_cc
+def test_cli_exports_and_checks_mpc(tmp_path, capsys):
+    from flexarm_ocp.cli import main
+    code = main(["export", "mpc", "lab-rig", "--modes", "2", "--period", "0.002",
+                 "--horizon", "20", "--torque-limit", str(LIMIT), "--out",
+                 str(tmp_path / "e"), "--check", "--json", "--duration", "0.5"])
+    rep = json.loads(capsys.readouterr().out)
+    assert code == 0 and rep["status"] == "ok" and rep["kind"] == "mpc"
+    assert rep["steps"] == 250 and rep["max_difference"] < 1e-10
+    assert rep["reference_difference"] < 1e-9 and rep["python_failures"] == 0
+    assert (tmp_path / "e" / "mpc.c").exists() and (tmp_path / "e" / "mpc_casadi.c").exists()
+
+
+def test_cli_mpc_bad_input(tmp_path, capsys):
+    judge(["export", "mpc", "lab-rig", "--out", "o", "--horizon", "501"], tmp_path, capsys,
+          says=("--horizon 501", "1 to 500"))
+    judge(["export", "mpc", "lab-rig", "--out", "o", "--torque-limit", "0.1,0.2"], tmp_path,
+          capsys, says=("--torque-limit", "one per joint"))
+    assert not (tmp_path / "o").exists()
