@@ -104,11 +104,11 @@ def _gather(dd, client, payloads, on_row, shared):
     extra = {} if shared is None else {"shared": client.scatter(shared, broadcast=True)}
     # longest first (the scheduler runs higher priorities first): the last cases to start
     # are short ones, so the workers finish together instead of one waiting on a long tail
-    order = sorted(range(len(payloads)), key=lambda i: cost_estimate(payloads[i]))
-    rank = {i: r for r, i in enumerate(order)}
-    futures = [client.submit(run_case, p, pure=False, priority=rank[i], **extra)
-               for i, p in enumerate(payloads)]
-    which = {f.key: p for f, p in zip(futures, payloads)}
+    # (submitted in that order too: the first cases reach idle workers before the rest exist)
+    order = sorted(range(len(payloads)), key=lambda i: -cost_estimate(payloads[i]))
+    futures = [client.submit(run_case, payloads[i], pure=False, priority=len(order) - r,
+                             **extra) for r, i in enumerate(order)]
+    which = {f.key: payloads[i] for f, i in zip(futures, order)}
     try:
         for fut in dd.as_completed(futures):
             try:
