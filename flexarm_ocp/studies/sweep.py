@@ -119,7 +119,8 @@ def sweep(study, grid=None, *, arm="paper", options=None, zip=None, sample=None,
     ----------
     study : Study, str, os.PathLike or dict
         A :class:`Study`, a study file, a dict with the study file's keys, or a task name
-        (``"modes"``, ``"simulate"``, ``"plan"``, ``"sensitivity"``) with ``grid``.
+        (``"modes"``, ``"simulate"``, ``"plan"``, ``"lqr"``, ``"sensitivity"``, ``"identify"``)
+        with ``grid``.
     grid : dict, optional
         With a task name: the ``[vary]`` table (quantity -> list or ``"start:stop:count"``).
     arm : str, optional
