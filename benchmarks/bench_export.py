@@ -5,8 +5,9 @@ costs measured in C by each export's own timing program (``<name>_bench``: best 
 loops of 5e4 model steps and 1e6 controller steps, so no Python overhead is counted).
 
 Cases: every controller kind on the lab rig with 2 modes (and LQG, model on the seed arm
-'paper' and the two-link arm, 2 modes per link), the plan and its tracker on the lab rig with 2
-nodal elements (a tracker reads nodal states).  Usage: ``python benchmarks/bench_export.py``.
+'paper' and the two-link arm, 2 modes per link; linear MPC with N = 50 at 2 ms and a 0.01 N m
+torque limit, the QP by generated qrqp), the plan and its tracker on the lab rig with 2 nodal
+elements (a tracker reads nodal states).  Usage: ``python benchmarks/bench_export.py``.
 """
 import tempfile
 import time
@@ -34,6 +35,8 @@ def cases():
         m = ms[arm]
         yield arm, "lqg", m, lambda m=m: fa.lqg(m, control_period=1e-3)
         yield arm, "model", m, lambda m=m: m
+    yield "lab-rig", "mpc", lab, lambda: fa.mpc(lab, horizon=50, control_period=2e-3,
+                                                  torque_limit=0.01)
     nodal = fa.FlexibleArmModel("lab-rig", elements=2)
     plan = fa.plan(nodal, goal=np.pi / 2, duration=0.5, intervals=40, verify=False)
     yield "lab-rig/2el", "plan", nodal, lambda: plan
@@ -67,6 +70,7 @@ def main():
     worst = max(r["c_minus_python"] for r in rows)
     slowest = max(r["compile_s"] for r in rows)
     model_two = by[("two-link", "model")]["model_step_us"]
+    lqg_worst = max(max(r["step_us"], r["first_1000_us"]) for r in rows if r["kind"] == "lqg")
     targets = [
         {"what": "C closed loop = Python closed loop, 2 s at 1 ms, every kind",
          "target": "1e-10", "measured": f"{worst:.2g}", "met": worst < 1e-10},
@@ -76,6 +80,8 @@ def main():
                  "recursion)", "target": "< 2 us",
          "measured": f"{lab_lqg['step_us']:.3g} / {lab_lqg['first_1000_us']:.3g} us",
          "met": max(lab_lqg["step_us"], lab_lqg["first_1000_us"]) < 2},
+        {"what": "LQG step, every arm, while the gain converges (worst)", "target": "< 2 us",
+         "measured": f"{lqg_worst:.3g} us", "met": lqg_worst < 2},
         {"what": "plan tracker step, lab-rig", "target": "< 2 us",
          "measured": f"{lab_trk['step_us']:.3g} us", "met": lab_trk["step_us"] < 2},
         {"what": "model step, two-link 2 modes per link (Radau IIA)", "target": "< 10 us",
