@@ -21,7 +21,8 @@ CASES = [("lab-rig", 8), ("lab-rig", 16), ("two-link", 8), ("two-link", 16)]
 T_RUN = 0.3
 
 
-def _one(model, method, torque):
+def _one(arm, method, torque):
+    model = fa.FlexibleArmModel(arm)   # a new model: its compiled functions are not cached
     kw = {"step_size": 5e-4} if method == "radau" else {"rtol": 1e-6, "atol": 1e-8}
     with tempfile.TemporaryDirectory() as cache:
         os.environ["FLEXARM_CACHE"] = cache   # an empty cache: the compile is timed
@@ -40,15 +41,16 @@ def main(quick=False):
     rows = []
     large = compiling.LARGE_SOURCE
     for preset, n in CASES[-1:] if quick else CASES:
-        model = fa.FlexibleArmModel(fa.load_arm(preset).with_elements(n))
+        arm = fa.load_arm(preset).with_elements(n)
+        model = fa.FlexibleArmModel(arm)
         torque = [0.5, 0.2][:model.n_joints] if model.n_joints > 1 else 0.05
         for method in ("radau5", "radau"):
             row = {"arm": f"{preset} {model.n_joints}x{n}", "stiffening": model.stiffening,
                    "nq": model.nq, "method": method}
             compiling.LARGE_SOURCE = large
-            row["compile_s"], row["run_s"], row["steps"], tip = _one(model, method, torque)
+            row["compile_s"], row["run_s"], row["steps"], tip = _one(arm, method, torque)
             compiling.LARGE_SOURCE = 10**15   # every source at -O2
-            row["compile_all_O2_s"], row["run_all_O2_s"], _, tip2 = _one(model, method, torque)
+            row["compile_all_O2_s"], row["run_all_O2_s"], _, tip2 = _one(arm, method, torque)
             row["tip_difference_m"] = float(np.linalg.norm(tip - tip2))
             rows.append(row)
             print(f"  {row['arm']} {method}: done", flush=True)
