@@ -7,7 +7,8 @@ Python object that the check steps next to the C code.  :data:`EXPORTERS` maps c
 types to exporters, most specific first; a new digital controller (an MPC, say) is added by
 writing one exporter and registering its type there — nothing else changes.
 
-Every law is the same arithmetic as its Python class:
+Every law is the same arithmetic as its Python class (the LQG covariance recursion in an
+equivalent form with half the flops):
 
 * state feedback (:class:`~flexarm_ocp.control.controllers.StateFeedbackController`, from
   :func:`flexarm_ocp.lqr` or :func:`flexarm_ocp.pd_controller`): τ = sat(τ* − K (x − x*));
