@@ -28,7 +28,7 @@ from ..model.parameters import set_parameter
 from . import options as opts
 
 #: columns that hold timings: they differ from run to run (not compared between engines)
-TIMINGS = ("case_time_s", "wall_time_s", "build_time_s", "solve_time_s")
+TIMINGS = ("case_time_s", "wall_time_s", "build_time_s", "solve_time_s", "seconds")   # seconds: identify
 #: the environment of a worker: one thread for IPOPT's linear solver and BLAS
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
