@@ -164,6 +164,31 @@ def positive_int(name: str):
 _collecting: list = []
 
 
+def per_joint(values, n, option):
+    """One value per joint from a command line's list of one value or one per joint.
+
+    Parameters
+    ----------
+    values : list of float or None
+        The parsed option (None: not given).
+    n : int
+        Number of joints.
+    option : str
+        Option name for the message.
+
+    Returns
+    -------
+    list of float or None
+    """
+    if values is None:
+        return None
+    if len(values) == 1:
+        values = list(values) * n
+    if len(values) != n:
+        raise UsageError(f"{option} has {len(values)} values: give one, or one per joint ({n})")
+    return list(values)
+
+
 @contextlib.contextmanager
 def collect_json():
     """Keep the objects given to :func:`print_json` instead of printing them while the block runs.

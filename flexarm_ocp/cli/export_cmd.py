@@ -5,7 +5,7 @@ import math
 import os
 
 from .common import (UsageError, add_model_options, build_model, number_list, parse_angle,
-                     positive_float, positive_int, print_json)
+                     per_joint, positive_float, positive_int, print_json)
 
 #: the kinds of export, with what they are
 KINDS = {"lqr": "sampled LQR state feedback (no torque-rate weight)",
@@ -85,20 +85,14 @@ def _plan_table(args, model):
     return PlanTable(model, d["t"], d["x"], d["tau"])
 
 
-def _per_joint(values, n, option):
-    if values is None or len(values) in (1, n):
-        return None if values is None else (values[0] if len(values) == 1 else values)
-    raise UsageError(f"{option} has {len(values)} values: give one, or one per joint ({n})")
-
-
 def _mpc(args, model, T):
     from ..control.mpc import mpc                  # heavy, as in run()
     n = model.n_joints
     if args.horizon > 500:
         raise UsageError(f"--horizon {args.horizon} is not allowed: must be from 1 to 500")
     return mpc(model, horizon=args.horizon, control_period=T,
-               torque_limit=_per_joint(args.torque_limit, n, "--torque-limit"),
-               deflection_limit=_per_joint(args.deflection_limit, n, "--deflection-limit"))
+               torque_limit=per_joint(args.torque_limit, n, "--torque-limit"),
+               deflection_limit=per_joint(args.deflection_limit, n, "--deflection-limit"))
 
 
 def run(args) -> int:

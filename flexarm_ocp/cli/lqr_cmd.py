@@ -72,16 +72,14 @@ def add_parser(sub, arm_argument):
     p.set_defaults(run=run)
 
 
-def _q_matrix(model, eq, args):
-    from ..control.lqr_report import lqr_weights   # heavy: see run()
+def _checked(model, args):
+    """The command line's own checks of the weights (named by their options)."""
     if args.angle_tolerance is not None and args.angle_tolerance <= 0:
         raise UsageError(f"--angle-tolerance {math.degrees(args.angle_tolerance):g}deg is not "
                          "allowed: must be > 0")
     if args.r is not None and len(args.r) not in (1, model.n_joints):
         raise UsageError(f"--r has {len(args.r)} values: give one, or one per joint "
                          f"({model.n_joints})")
-    return lqr_weights(model, eq, args.angle_tolerance, args.tip_tolerance, args.q_weights,
-                       args.r)
 
 
 def _settling(metrics):
@@ -146,13 +144,12 @@ def run(args) -> int:
     """
     # heavy (python-control, SciPy, CasADi): imported when the command runs, so that the parser
     # and 'flexarm --help' start without them
-    from ..control.design import lqr
-    from ..control.linearization import equilibrium   # heavy, as above
-    from ..control.lqr_report import closed_loop_check, lqr_summary   # heavy, as above
+    from ..control.lqr_report import closed_loop_check, lqr_design, lqr_summary
     arm, model = build_model(args)
-    eq = equilibrium(model, args.at)
-    Q, R = _q_matrix(model, eq, args)
-    res = lqr(model, eq, Q=Q, R=R, control_period=args.control_period)
+    _checked(model, args)
+    eq, res = lqr_design(model, args.at, args.control_period,
+                         angle_tolerance=args.angle_tolerance, tip_tolerance=args.tip_tolerance,
+                         q_weights=args.q_weights, r=args.r)
     out = lqr_summary(arm, model, eq, res, args.control_period)
     runs = None
     if args.simulate is not None:

@@ -8,8 +8,8 @@ import sys
 import numpy as np
 
 from .common import (UsageError, add_model_options, build_model, check_output_path,
-                     number_list, parse_angle, parse_angles, positive_float, positive_int,
-                     print_json)
+                     number_list, parse_angle, parse_angles, per_joint, positive_float,
+                     positive_int, print_json)
 
 
 def _disturbance(text):
@@ -95,13 +95,8 @@ class _Disturbed:
 
 
 def _per_joint(values, n, what):
-    if values is None:
-        return None
-    if len(values) == 1:
-        values = values * n
-    if len(values) != n:
-        raise UsageError(f"{what} has {len(values)} values: give one, or one per joint ({n})")
-    return np.array(values)
+    v = per_joint(values, n, what)
+    return None if v is None else np.array(v)
 
 
 def _checked(model, args):

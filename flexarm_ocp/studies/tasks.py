@@ -28,7 +28,8 @@ from ..model.parameters import set_parameter
 from . import options as opts
 
 #: columns that hold timings: they differ from run to run (not compared between engines)
-TIMINGS = ("case_time_s", "wall_time_s", "build_time_s", "solve_time_s", "seconds")   # seconds: identify
+#: (``seconds``: the identify task's fit time)
+TIMINGS = ("case_time_s", "wall_time_s", "build_time_s", "solve_time_s", "seconds")
 #: the environment of a worker: one thread for IPOPT's linear solver and BLAS
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
@@ -55,6 +56,12 @@ def payload(study, case, parameters):
             "index": case.index, "key": case.key}
 
 
+def _raw_options(p):
+    """The case's options: the fixed ones and its varied options (as given, unconverted)."""
+    return {**p["options"], **{k: v for k, v in p["inputs"].items()
+                               if k not in p["parameters"] and k != "arm"}}
+
+
 def cost_estimate(p) -> float:
     """A relative cost of a case, to run the longest cases first (shorter tail on a cluster).
 
@@ -71,8 +78,7 @@ def cost_estimate(p) -> float:
     -------
     float
     """
-    o = {**p["options"], **{k: v for k, v in p["inputs"].items()
-                            if k not in p["parameters"] and k != "arm"}}
+    o = _raw_options(p)
     links = p["arm"].get("links", [{}])
     elements = o.get("elements")
     per_link = [2 * (o["modes"] if o.get("modes") else elements or link.get("elements", 4))
@@ -124,8 +130,7 @@ def case_arm(p) -> Arm:
     -------
     Arm
     """
-    o = {**p["options"], **{k: v for k, v in p["inputs"].items()
-                            if k not in p["parameters"] and k != "arm"}}
+    o = _raw_options(p)
     arm = Arm.from_dict(p["arm"])
     if o.get("elements") is not None:
         arm = arm.with_elements(opts.convert(p["task"], "elements", o["elements"]))
