@@ -354,7 +354,8 @@ def _sentinels(folder):
 
 # a run of minutes (16 exact elements, about 2 min here): the signal lands while the model is
 # built (1.5 s) or while CVODES integrates (4 s)
-LONG_SIMULATION = ["simulate", "--elements", "16", "--t-final", "1", "--stiffening", "exact"]
+LONG_SIMULATION = ["simulate", "--elements", "16", "--t-final", "1", "--stiffening", "exact",
+                   "--method", "cvodes"]
 
 
 @pytest.mark.parametrize("delay", [1.5, 4.0])

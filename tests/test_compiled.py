@@ -27,16 +27,18 @@ def test_compiled_runs_equal_the_virtual_machine(cache):
     model = FlexibleArmModel("paper", elements=3)
     times = np.linspace(0.0, 0.3, 7)
     torque = (times, 20.0 * np.sin(10 * times)[:, None])
-    ref = simulate(model, 0.3, torque=torque, hold="linear")
-    out = simulate(model, 0.3, torque=torque, hold="linear", compiled=True)
+    ref = simulate(model, 0.3, torque=torque, hold="linear", method="cvodes")
+    out = simulate(model, 0.3, torque=torque, hold="linear", method="cvodes", compiled=True)
     assert out.success and out.stats["compiled"] and not ref.stats["compiled"]
     assert np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
-    again = simulate(model, 0.3, torque=torque, hold="linear", compiled=True)  # cached build
+    again = simulate(model, 0.3, torque=torque, hold="linear", method="cvodes",
+                     compiled=True)  # the cached build
     assert again.stats["compiled"] and np.array_equal(again.x, out.x)
     t = np.linspace(0.0, 0.3, 12)
     motion = (t, (0.4 * t**2)[:, None])
-    ref = simulate(model, 0.3, joint_motion=motion)
-    out = simulate(model, 0.3, joint_motion=motion, compiled=True)
+    ref = simulate(model, 0.3, joint_motion=motion, method="cvodes")
+    out = simulate(model, 0.3, joint_motion=motion, method="cvodes",
+                   compiled=True)
     assert np.allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
     assert np.allclose(out.tau, ref.tau, rtol=1e-9, atol=1e-9)
     assert len(list(cache.glob("*.so"))) == 2   # one library per right-hand side
@@ -75,14 +77,43 @@ def test_python_driven_runs_are_not_compiled_and_say_so(cache):
 
 @needs_cc
 def test_a_second_model_of_the_same_arm_loads_the_cached_library(cache, monkeypatch):
-    simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, compiled=True)
+    simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, method="cvodes", compiled=True)
     assert len(list(cache.glob("*.so"))) == 1
 
     def no_compiler(*args, **kwargs):
         raise AssertionError("the cached library should have been used")
     monkeypatch.setattr(compiled.subprocess, "run", no_compiler)
-    res = simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, compiled=True)
+    res = simulate(FlexibleArmModel("lab-rig", elements=2), 0.05, method="cvodes", compiled=True)
     assert res.success
+
+
+@needs_cc
+def test_the_default_compiles_only_the_stage_residuals_at_O1(cache, monkeypatch):
+    """method 'auto' on a stiffened arm is radau5 with its stage residuals compiled at -O1;
+    the run equals the virtual machine's to round-off."""
+    model = FlexibleArmModel("lab-rig", elements=3)
+    kw = dict(x0=np.zeros(model.nq), torque=0.05)
+    ref = simulate(model, 0.2, compiled=False, **kw)
+    calls = []
+    run = compiled.subprocess.run
+
+    def spy(cmd, *args, **kwargs):
+        calls.append(cmd)
+        return run(cmd, *args, **kwargs)
+    monkeypatch.setattr(compiled.subprocess, "run", spy)
+    out = simulate(FlexibleArmModel("lab-rig", elements=3), 0.2, **kw)
+    assert out.stats["method"] == ref.stats["method"] == "radau5"
+    assert out.stats["compiled"] and not ref.stats["compiled"]
+    builds = [c for c in calls if "-shared" in c]
+    assert len(builds) == 1 and "-O1" in builds[0]
+    names = [p.name for p in cache.glob("*.so")]
+    assert len(names) == 1 and "radau5_r" in names[0] and "jac" not in names[0]
+    assert out.steps == ref.steps
+    np.testing.assert_allclose(out.x, ref.x, rtol=1e-9, atol=1e-12)
+    calls.clear()
+    again = simulate(FlexibleArmModel("lab-rig", elements=3), 0.2, **kw)   # a second model
+    assert again.stats["compiled"] and np.array_equal(again.x, out.x)
+    assert not [c for c in calls if "-shared" in c]                   # the cached library
 
 
 def test_missing_compiler_is_one_clear_error(tmp_path, monkeypatch, capsys):

@@ -41,7 +41,7 @@ def test_fixed_steps_converge_with_order_five(model, monkeypatch):
     for h in (5e-4, 2.5e-4):   # every step accepted, at h_max
         monkeypatch.setattr(adaptive_radau.Radau5, "h_max", h)
         monkeypatch.setattr(adaptive_radau, "FIRST_STEP", h)
-        out = simulate(model, 0.5, method="radau5", **kw)
+        out = simulate(model, 0.5, method="radau5", rtol=1e-8, atol=1e-10, **kw)
         assert out.success and abs(out.steps - 0.5 / h) <= 0.01 * 0.5 / h
         errs.append(_tip_error(model, out, ref))
     # order 5: half the step, 2⁵ = 32 times smaller errors (measured 1.1e-7 -> 4.1e-9)
@@ -63,7 +63,7 @@ def test_error_falls_with_the_tolerance(model):
 
 def test_released_seed_arm_matches_cvodes(model):
     # default start: the static equilibrium, released (every element mode excited)
-    ref = simulate(model, 1.0, rtol=1e-11, atol=1e-13)
+    ref = simulate(model, 1.0, method="cvodes", rtol=1e-11, atol=1e-13)
     out = simulate(model, 1.0, method="radau5", rtol=1e-6, atol=1e-8)
     assert out.success and out.stats["method"] == "radau5"
     assert _tip_error(model, out, ref) < 1e-5          # measured 9.9e-7
@@ -73,7 +73,7 @@ def test_released_seed_arm_matches_cvodes(model):
 def test_two_link_arm_under_gravity_matches_cvodes():
     m = FlexibleArmModel(load_arm("two-link", elements=2).replace(gravity=9.81))
     kw = dict(x0=np.zeros(m.nq), torque=[0.5, 0.1])
-    ref = simulate(m, 1.0, rtol=1e-11, atol=1e-13, **kw)
+    ref = simulate(m, 1.0, method="cvodes", rtol=1e-11, atol=1e-13, **kw)
     out = simulate(m, 1.0, method="radau5", rtol=1e-5, atol=1e-7, **kw)
     assert ref.success and out.success
     assert _tip_error(m, out, ref) < 1e-5
@@ -88,13 +88,13 @@ def test_undamped_swing_keeps_its_energy(model):
 
 def test_python_torque_and_continuous_controller(model):
     kw = dict(x0=np.zeros(model.nq), torque=lambda t, x: [5 * np.sin(10 * t)])
-    ref = simulate(model, 0.4, rtol=1e-11, atol=1e-13, **kw)
+    ref = simulate(model, 0.4, method="cvodes", rtol=1e-11, atol=1e-13, **kw)
     out = simulate(model, 0.4, method="radau5", rtol=1e-7, atol=1e-9, **kw)
     assert out.success and _tip_error(model, out, ref) < 1e-6
     K = np.zeros(model.nx)
     K[0] = 40.0
     kw = dict(x0=np.zeros(model.nq), controller=lambda t, x: [-K @ x + 10.0])
-    ref = simulate(model, 0.4, rtol=1e-11, atol=1e-13, **kw)
+    ref = simulate(model, 0.4, method="cvodes", rtol=1e-11, atol=1e-13, **kw)
     out = simulate(model, 0.4, method="radau5", rtol=1e-7, atol=1e-9, **kw)
     assert out.success and _tip_error(model, out, ref) < 1e-6
     assert np.max(np.abs(out.tau - ref.tau)) < 1e-4
@@ -107,7 +107,7 @@ def test_prescribed_joint_motion_matches_cvodes(model, form):
     motion = ((t, (0.5 * (1 - np.cos(w * t)))[:, None]) if form == "samples" else
               lambda s: ([0.5 * (1 - np.cos(w * s))], [0.5 * w * np.sin(w * s)],
                          [0.5 * w * w * np.cos(w * s)]))
-    ref = simulate(model, 0.6, joint_motion=motion, rtol=1e-11, atol=1e-13)
+    ref = simulate(model, 0.6, joint_motion=motion, method="cvodes", rtol=1e-11, atol=1e-13)
     out = simulate(model, 0.6, joint_motion=motion, method="radau5", rtol=1e-7, atol=1e-9)
     assert out.success
     assert np.max(np.abs(out.tip_deflection - ref.tip_deflection)) < 1e-5 * np.max(
@@ -126,7 +126,10 @@ def test_failures_are_reported_with_the_time(model, monkeypatch):
     assert not out.success and out.t[-1] == pytest.approx(0.05)
     assert "integrator failed between t = 0.05 s" in out.message
     assert "torque(t, x) returned NaN" in out.message
-    monkeypatch.setattr(adaptive_radau, "NIT", 1)     # one Newton iteration never converges
+    # a wrong iteration matrix: every Newton increment -3 times the right one diverges
+    real, realz = adaptive_radau._DGETRS, adaptive_radau._ZGETRS
+    monkeypatch.setattr(adaptive_radau, "_DGETRS", lambda *a: (-3 * real(*a)[0], 0))
+    monkeypatch.setattr(adaptive_radau, "_ZGETRS", lambda *a: (-3 * realz(*a)[0], 0))
     out = simulate(model, 0.05, x0=np.zeros(model.nq), method="radau5")
     assert not out.success and out.t[-1] == 0.0
     assert "Newton iteration did not converge" in out.message and "t = 0 s" in out.message

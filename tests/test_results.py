@@ -88,7 +88,7 @@ def test_npz_round_trip(one, tmp_path):
         assert np.array_equal(getattr(back, k), getattr(r, k)), k
     assert (back.success, back.message, back.steps, back.state_names) == (
         r.success, r.message, r.steps, r.state_names)
-    assert back.stats["method"] == "cvodes"
+    assert back.stats["method"] == r.stats["method"] == "radau5"   # the default, stiffened
     assert np.array_equal(back.deflected_shape(3)[0], r.deflected_shape(3)[0])
 
 

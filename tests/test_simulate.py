@@ -226,7 +226,7 @@ def test_joint_motion_as_casadi_function_matches_the_callable(rig):
     py = profiles.spin_up(8.0, 0.3)
     for t in (0.1, 0.29, 0.3, 0.5):
         np.testing.assert_allclose(np.array(f(t)).ravel(), np.concatenate(py(t)), rtol=1e-14)
-    kw = dict(output_dt=1e-3, rtol=1e-10, atol=1e-12)
+    kw = dict(output_dt=1e-3, method="cvodes", rtol=1e-10, atol=1e-12)
     a = simulate(rig, 0.5, joint_motion=f, **kw)
     b = simulate(rig, 0.5, joint_motion=py, **kw)
     assert a.success and b.success
@@ -347,6 +347,6 @@ def test_tolerances_and_steps_that_would_be_ignored_or_meaningless_are_refused(r
     with pytest.raises(ModelInputError, match=r"rtol = 1.0 is not allowed: must be at most 0.01"):
         simulate(rig, 0.01, rtol=1.0)
     with pytest.raises(ModelInputError, match="step_size = 0.0005 is not allowed: method "
-                                              "'cvodes' chooses its own steps"):
+                                              "'radau5' chooses its own steps"):
         simulate(rig, 0.01, step_size=5e-4)
     assert simulate(rig, 0.01, method="rk4", step_size=5e-4).success

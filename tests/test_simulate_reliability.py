@@ -62,8 +62,10 @@ def test_blow_up_reports_the_deflection_reached_not_the_kept_maximum(tmp_path, c
 
 
 def test_api_overflow_fails_and_casadi_prints_nothing(rig, capsys):
-    res = simulate(rig, 0.1, torque=1e300)
+    res = simulate(rig, 0.1, torque=1e300, method="cvodes")
     assert not res.success and "diverges at once" in res.message and "t = 0 s" in res.message
+    res = simulate(rig, 0.1, torque=1e300)   # the default, radau5
+    assert not res.success and "NaN or Inf" in res.message and "t = 0 s" in res.message
     res = simulate(rig, 0.1, torque=1e30, method="idas")   # IDAS used to loop or print
     assert not res.success and "t = 0" in res.message
     out, err = capsys.readouterr()
@@ -384,10 +386,11 @@ def test_numpy_joint_motion_traces_like_the_casadi_profile(rig):
         return ([np.where(t < tr, om * tr * (s**3 - s**4 / 2), om * tr / 2 + om * (t - tr))],
                 [np.where(t < tr, om * (3 * s**2 - 2 * s**3), om)],
                 [np.where(t < tr, om * (6 * s - 6 * s**2) / tr, 0.0)])
-    kw = dict(output_dt=1e-3, rtol=1e-10, atol=1e-12)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", FlexarmWarning)
-        a = simulate(rig, 0.5, joint_motion=spin, **kw)
+    kw = dict(output_dt=1e-3, method="cvodes", rtol=1e-10, atol=1e-12)
+    with warnings.catch_warnings():   # it traces: no warning that it is called from Python
+        warnings.filterwarnings("error", "joint_motion", FlexarmWarning)
+        with pytest.warns(FlexarmWarning, match="link 1 bends to 23 %"):   # the spin bends it
+            a = simulate(rig, 0.5, joint_motion=spin, **kw)
     b = simulate(rig, 0.5, joint_motion=profiles.spin_up(om, tr, casadi=True), **kw)
     assert a.success and b.success
     np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-10)

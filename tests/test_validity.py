@@ -69,3 +69,26 @@ def test_cli_runs_the_paper_model_only_for_the_paper_run(tmp_path, capsys, monke
     with pytest.raises(SystemExit) as exc:
         main(["modes", "--no-stiffening", "--stiffening"])
     assert exc.value.code == 2 and "not allowed with" in capsys.readouterr().err
+
+
+def test_bending_ratio_is_the_cantilever_deflection():
+    """The largest nodal deflection of the linear sag is the cantilever's tip, q L⁴ / (8 EI)."""
+    m = fa.FlexibleArmModel("paper", elements=8, geometric_stiffening=False)
+    q = validity.linear_sag(m)
+    exact = RHO * 9.81 * L**4 / (8 * EI) / L                  # 6.1 %: below the limit
+    assert validity.bending_ratios(m, q[None, :])[0] == pytest.approx(exact, rel=1e-9)
+    assert validity.large_bending_message(m, q[None, :]) is None
+    bent = validity.large_bending_message(m, 2 * q[None, :])   # 12.3 %
+    assert bent.startswith("link 1 bends to 12 % of its length (> 10 %)")
+    assert f"({(2 * exact) ** 3 * L:.1e} m here)" in bent
+
+
+def test_a_run_that_bends_a_link_beyond_a_tenth_of_its_length_warns_once():
+    """The two-link arm (EI 1 N m²) swinging under gravity bends link 1 to 57 % of its length,
+    where the tip is 0.15 m from a geometrically exact beam model (docs/validation.md §V39)."""
+    arm = fa.load_arm("two-link", elements=2).replace(gravity=9.81)
+    m = fa.FlexibleArmModel(arm)
+    msgs = _warnings_of(lambda: fa.simulate(m, 0.6, x0=np.zeros(m.nq)))
+    assert len(msgs) == 1 and msgs[0].startswith("two-link: link 1 bends to")
+    stiff = fa.FlexibleArmModel(arm.with_link(0, EI=30.0).with_link(1, EI=30.0))
+    assert _warnings_of(lambda: fa.simulate(stiff, 0.6, x0=np.zeros(stiff.nq))) == []

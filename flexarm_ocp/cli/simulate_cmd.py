@@ -50,16 +50,19 @@ def add_parser(sub, arm_argument):
                         "undeformed, as in the paper")
     p.add_argument("--output-dt", type=positive_float("--output-dt"), metavar="S",
                    help="output step (default max(1 ms, t_final/2000))")
-    p.add_argument("--method", choices=sorted(METHODS), default="cvodes",
-                   help="integrator (default cvodes, BDF)")
-    p.add_argument("--rtol", type=positive_float("--rtol"), default=1e-8,
-                   help="relative tolerance (default 1e-8)")
+    p.add_argument("--method", choices=["auto", *sorted(METHODS)], default="auto",
+                   help="integrator (default auto: radau5, adaptive Radau IIA, for the "
+                        "stiffened model; cvodes, BDF, for the paper's unstiffened model)")
+    p.add_argument("--rtol", type=positive_float("--rtol"),
+                   help="relative tolerance (default 1e-5 for radau5, 1e-8 for the others)")
     p.add_argument("--step-size", type=positive_float("--step-size"), metavar="S",
                    help="step of the fixed-step methods radau, rosenbrock, rk4 "
                         "(default min(1 ms, output step))")
-    p.add_argument("--compiled", action="store_true",
-                   help="evaluate the dynamics as C compiled with the system compiler (gcc/cc;"
-                        " cached on disk): about 2.3x faster on long runs")
+    p.add_argument("--compiled", action="store_const", const=True, default="auto",
+                   help="evaluate all of the dynamics as C compiled with the system compiler "
+                        "(gcc/cc; cached on disk): about 2.3x faster on long runs with cvodes "
+                        "(by default radau5 compiles its stage residuals when a compiler is "
+                        "found)")
     p.add_argument("--out", default="simulation.csv", metavar="FILE.csv",
                    help="CSV output (default simulation.csv)")
     p.add_argument("--plot", default="simulation.png", metavar="FILE.png",

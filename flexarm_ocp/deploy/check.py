@@ -164,7 +164,7 @@ def python_loop(step, x0, steps, period, torque):
 
 
 def simulate_loop(model, x0, steps, period, controller=None, samples=None):
-    """The same loop by :func:`flexarm_ocp.simulate` (CVODES), states on the sample grid.
+    """The same loop by :func:`flexarm_ocp.simulate` (CVODES, rtol 1e-8), states on the sample grid.
 
     Parameters
     ----------
@@ -189,10 +189,10 @@ def simulate_loop(model, x0, steps, period, controller=None, samples=None):
     t_final = steps * period
     if controller is not None:
         res = simulate(model, t_final, x0=x0, controller=controller, control_period=period,
-                       output_dt=period)
+                       output_dt=period, method="cvodes")
     else:
         res = simulate(model, t_final, x0=x0, torque=(np.arange(steps + 1) * period, samples),
-                       hold="zoh", output_dt=period)
+                       hold="zoh", output_dt=period, method="cvodes")
     if not res.success:
         return None, res.message
     return np.asarray(res.x), ""

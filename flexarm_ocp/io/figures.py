@@ -1,14 +1,13 @@
 """Matplotlib figures without pyplot, saved atomically.
 
 Library code draws on ``matplotlib.figure.Figure`` objects with an Agg canvas, so it never opens a
-window nor touches pyplot's global state (a notebook keeps its own backend).
+window nor touches pyplot's global state (a notebook keeps its own backend).  Matplotlib is
+imported on the first figure, not with this module (it costs about 0.4 s, and a simulation that
+draws nothing should not pay it).
 """
 from __future__ import annotations
 
 import os
-
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from .files import atomic_path
 
@@ -25,6 +24,9 @@ def new_figure(**kw):
     -------
     matplotlib.figure.Figure
     """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # 0.4 s: on the first figure
+    from matplotlib.figure import Figure  # (as above)
+
     fig = Figure(**kw)
     FigureCanvasAgg(fig)
     return fig

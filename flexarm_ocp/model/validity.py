@@ -21,14 +21,20 @@ from .reduction import clamped_link_modes, outboard_load
 #: from 4 %)
 BENT_FRACTION = 0.1
 
-__all__ = ["RATE_FRACTION", "SAG_FRACTION", "linear_sag", "sag_ratio",
+__all__ = ["RATE_FRACTION", "SAG_FRACTION", "BEND_LIMIT", "linear_sag", "sag_ratio",
            "first_clamped_frequency", "mass_matrix_positive_under_sag",
-           "unstiffened_validity_messages"]
+           "unstiffened_validity_messages", "bending_ratios", "large_bending_message"]
 
 #: joint rates above this fraction of the first clamped frequency need the stiffened model
 RATE_FRACTION = 0.1
 #: static sags above this fraction of a link's length need the stiffened model
 SAG_FRACTION = 0.01
+#: nodal deflections above this fraction of a link's length are beyond the finite-element
+#: kinematics (small slopes within a link, curvature w''): against geometrically exact ANCF
+#: beams (Exudyn) the tip of a two-link arm swinging under gravity moves by about
+#: (w/L)^3 of the arm's length — 8.5e-6 m at 1.7 %, 1.4e-4 m at 5 %, 3.5e-3 m at 17 %,
+#: 0.15 m at 57 % (docs/validation.md §V39), with either stiffening
+BEND_LIMIT = 0.1
 
 
 def linear_sag(model):
@@ -189,3 +195,55 @@ def unstiffened_validity_messages(model, max_joint_rate=0.0):
                "of the links, and " + " and ".join(out) + ": use the "
                "stiffened model (the default, geometric_stiffening=True; CLI: --stiffening)"]
     return out
+
+
+def bending_ratios(model, q):
+    """The largest nodal deflection of each link over a run, as a fraction of its length.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    q : ndarray (samples, nq)
+        Coordinates over the run.
+
+    Returns
+    -------
+    ndarray (links,)
+        max |w| / L over the samples and the nodes of each link (0 for a rigid link).
+    """
+    q = np.atleast_2d(np.asarray(q, float))
+    out = np.zeros(len(model.links))
+    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
+        w = q[:, s] @ np.asarray(lm.basis)[0::2].T   # nodal deflections (basis rows of w)
+        if w.size:
+            out[i] = np.max(np.abs(np.nan_to_num(w)), initial=0.0) / link.length
+    return out
+
+
+def large_bending_message(model, q):
+    """Why a run bends its links beyond the model's kinematics, or None.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    q : ndarray (samples, nq)
+        Coordinates over the run.
+
+    Returns
+    -------
+    str or None
+        With the link, its deflection and the expected error, when a link bends beyond
+        :data:`BEND_LIMIT` of its length.
+    """
+    ratio = bending_ratios(model, q)
+    if ratio.size == 0 or np.max(ratio) <= BEND_LIMIT:
+        return None
+    i = int(np.argmax(ratio))
+    length = sum(link.length for link in model.arm.links)
+    return (f"link {i + 1} bends to {100 * ratio[i]:.2g} % of its length (> "
+            f"{100 * BEND_LIMIT:g} %): the finite-element kinematics (small slopes within a "
+            f"link) departs from geometrically exact beam theory there, by about (w/L)^3 of "
+            f"the arm's length ({ratio[i] ** 3 * length:.1e} m here); stiffen the links or use "
+            f"a geometrically exact beam code for such deflections")

@@ -42,6 +42,8 @@ FLAGS = ["-O2", "-fPIC", "-shared"]
 #: functions are the Jacobians the integrators evaluate rarely (simplified Newton reuses them)
 LARGE_SOURCE = 1_000_000
 FLAGS_LARGE = ["-O0", "-fPIC", "-shared"]
+#: flags of the one small function an integrator calls at every Newton iteration
+FLAGS_HOT = ["-O1", "-fPIC", "-shared"]
 
 
 def flags_for(source):
@@ -151,7 +153,7 @@ def verified(lib):
         return False
 
 
-def _build(cc, source, lib):
+def _build(cc, source, lib, flags):
     """Compile ``source`` into the shared library ``lib`` (atomically), then its sidecar."""
     folder = lib.parent
     folder.mkdir(parents=True, exist_ok=True, mode=0o700)
@@ -159,7 +161,7 @@ def _build(cc, source, lib):
         src = Path(tmp) / "code.c"
         src.write_text(source)
         part = Path(tmp) / "code.so"
-        done = subprocess.run([cc, *flags_for(source), str(src), "-o", str(part)],
+        done = subprocess.run([cc, *flags, str(src), "-o", str(part)],
                               capture_output=True,
                               text=True, timeout=600)
         if done.returncode != 0:
@@ -171,7 +173,7 @@ def _build(cc, source, lib):
         _atomic_write(_sidecar(lib), f"{size} {digest}\n".encode())
 
 
-def compile_function(fn, jacobian=True):
+def compile_function(fn, jacobian=True, flags=None):
     """The same function, evaluated by compiled C code (with its Jacobian, for integrators).
 
     Parameters
@@ -180,6 +182,11 @@ def compile_function(fn, jacobian=True):
         A function that CasADi can generate C code for (SX, or MX of such functions).
     jacobian : bool, optional
         Also compile its Jacobian (needed inside integrators; default True).
+    flags : list of str, optional
+        Compiler flags; default :func:`flags_for` the source.  :data:`FLAGS_HOT` (``-O1``)
+        compiles a small function in half the time of ``-O2`` and runs it as fast (measured:
+        the stage residuals of the seed arm with exact kinematics, 8 elements, 168 kB of C:
+        0.95 s and 11.0 µs a call at -O1, 1.8 s and 11.8 µs at -O2, 0.43 s and 19.8 µs at -O0).
 
     Returns
     -------
@@ -204,13 +211,14 @@ def compile_function(fn, jacobian=True):
     except RuntimeError as exc:
         raise CompilerError(f"{fn.name()} cannot be generated as C (does it call Python?): "
                             f"{' '.join(str(exc).split())[:200]}") from None
-    key = hashlib.sha256("|".join([source, " ".join(flags_for(source)), _compiler_identity(cc)])
+    flags = list(flags) if flags is not None else flags_for(source)
+    key = hashlib.sha256("|".join([source, " ".join(flags), _compiler_identity(cc)])
                          .encode()).hexdigest()[:20]
     lib = cache_dir() / f"{fn.name()}_{key}.so"
     try:
         for attempt in range(2):
             if not verified(lib):   # missing, truncated or altered: never load it
-                _build(cc, source, lib)
+                _build(cc, source, lib, flags)
             try:
                 return ca.external(fn.name(), str(lib))
             except RuntimeError:

@@ -44,7 +44,8 @@ class FastFunction:
                 self._shapes.append((sp.size1(), sp.size2(), None))
             else:
                 rows, cols = sp.get_triplet()
-                self._shapes.append((sp.size1(), sp.size2(), (np.array(rows), np.array(cols))))
+                self._shapes.append((sp.size1(), sp.size2(), (np.array(rows, dtype=int),
+                                                              np.array(cols, dtype=int))))
 
     def _output(self, k):
         n1, n2, trip = self._shapes[k]

@@ -353,7 +353,7 @@ def _worst_candidate(model, pm, spec, rs, tr, req):
         arm = instance_arms(model.arm, spec.box, point[None])[0]
         pmc = FlexibleArmModel(arm, geometric_stiffening=kind, modes=pm.modes)
         sim = simulate(pmc, T, x0=np.asarray(req.start, float), torque=(times, vals),
-                       hold="linear", rtol=1e-8)
+                       hold="linear", method="cvodes", rtol=1e-8)
         check_interrupt()
         if not sim.success:
             continue

@@ -238,23 +238,30 @@ class Radau5:
             if clipped:
                 self.t = t_end        # land exactly
                 self.h = max(self.h, h_nat)
-            while k < len(outputs) and outputs[k] <= self.t + 1e-12 * max(1.0, abs(t_end)):
+            # every output time this step passed, read off its collocation polynomial at once
+            stop = np.searchsorted(outputs, self.t + 1e-12 * max(1.0, abs(t_end)), "right")
+            if stop > k:
                 count = 0
-                if k == len(outputs) - 1 or abs(outputs[k] - self.t) <= 1e-13 * max(1.0, self.t):
-                    out[k] = np.r_[self.q, self.v]
-                else:
-                    out[k] = self._dense(outputs[k], t0, q0, v0, W, self.t - t0)
-                k = self._reached = k + 1
+                last = stop == len(outputs) or abs(outputs[stop - 1] - self.t) <= 1e-13 * max(
+                    1.0, self.t)
+                inner = stop - 1 if last else stop
+                if inner > k:
+                    out[k:inner] = self._dense(outputs[k:inner], t0, q0, v0, W, self.t - t0)
+                if last:
+                    out[inner] = np.r_[self.q, self.v]
+                k = self._reached = stop
         return out
 
     why_small = "the step size fell to round-off (Newton iteration or error test failing)"
 
     @staticmethod
     def _dense(t, t0, q0, v0, W, h):
-        """The collocation polynomial at t in (t₀, t₀ + h)."""
-        s = (t - t0) / h
-        val, integ = collocation_weights(s)
-        return np.r_[q0 + h * (v0 * s + W @ integ[1:, 0]), v0 + W @ val[1:, 0]]
+        """The collocation polynomial at the times t (array) in (t₀, t₀ + h): rows [q; v]."""
+        s = (np.asarray(t, float) - t0) / h
+        powers = s[:, None] ** np.arange(4)
+        val = powers @ _BASIS[:, 1:]                            # (len(t), 3): stage weights
+        integ = (powers * s[:, None] / np.arange(1, 5)) @ _BASIS[:, 1:]
+        return np.hstack([q0 + h * (np.outer(s, v0) + integ @ W.T), v0 + val @ W.T])
 
     def _predict(self, h):
         """Starting stage increments: the last step's collocation polynomial extrapolated
@@ -263,7 +270,7 @@ class Radau5:
             return np.outer(self.a, C) * h
         h_old, W_old = self.poly
         s = 1.0 + C * (h / h_old)
-        val = _BASIS[1:] @ (s[None, :] ** np.arange(4)[:, None])
+        val = ((s[:, None] ** np.arange(4)) @ _BASIS[:, 1:]).T   # L_j(s), nodes c_1..c_3
         return W_old @ val - W_old[:, 2:3]
 
     def _step(self, h):

@@ -16,19 +16,20 @@ import warnings
 from dataclasses import dataclass
 from typing import Callable
 
+import casadi as ca
 import numpy as np
 
 from ..core.errors import FlexarmWarning
 from ..core.interrupt import check as check_interrupt
 from ..core.interrupt import interruptible
 from ..core.validation import callable_or_none
-from ..model.validity import unstiffened_validity_messages
+from ..model.validity import large_bending_message, unstiffened_validity_messages
 from .callables import PyFunction, python_input
 from .inputs import (blowup_check, checked, initial_state, interval_torque, merge_breakpoints,
                      motion_input, torque_samples, vector_function)
 from .integrators import METHODS, March, driven_acceleration
 from .marching import march_chunks
-from .request import MAX_FIXED_STEPS, MAX_OUTPUT_ROWS, MAX_RTOL, checked_request
+from .request import MAX_FIXED_STEPS, MAX_OUTPUT_ROWS, MAX_RTOL, checked_request, resolved_method
 from .results import SimulationResult
 
 __all__ = ["simulate", "METHODS", "MAX_RTOL", "MAX_OUTPUT_ROWS", "MAX_FIXED_STEPS"]
@@ -229,8 +230,8 @@ def _drive_torque(model, x, Xe, P):
 
 # ------------------------------------------------------------------------------ simulate
 def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion=None,
-             output_dt=None, method="cvodes", rtol=1e-8, atol=1e-10, control_period=None,
-             hold="zoh", step_size=None, saturate=False, max_deflection=None, compiled=False,
+             output_dt=None, method="auto", rtol=None, atol=None, control_period=None,
+             hold="zoh", step_size=None, saturate=False, max_deflection=None, compiled="auto",
              progress=None):
     """Simulate the arm forward in time.
 
@@ -281,24 +282,31 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         :data:`~flexarm_ocp.simulation.request.MAX_OUTPUT_ROWS` = 1,000,000 rows (0.27 GB of
         states for the 8-element paper arm; a larger grid is refused at once).  Torque sample
         times and control instants are integration breakpoints but are not reported.
-    method : {'cvodes', 'adams', 'idas', 'radau5', 'rosenbrock', 'rk4', 'radau'}, optional
-        Adaptive: 'cvodes' (default; variable-order BDF, stiff, exact Jacobian), 'adams'
-        (CVODES Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the
-        step) and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.
+    method : {'auto', 'cvodes', 'adams', 'idas', 'radau5', 'rosenbrock', 'rk4', 'radau'}, optional
+        'auto' (default): 'radau5' for the geometrically consistent model (either stiffening),
+        'cvodes' for the paper's unstiffened model (the paper's run as published) and for a
+        Python callable input (a torque(t, x), a continuous controller, a joint_motion(t):
+        CVODES evaluates one that traces inside its graph).  On free swings from rest the
+        default reaches a converged reference within 1e-5 m in less time than Exudyn's
+        generalized-α needs for the same accuracy (seed arm 8 elements 2 s: 5.4e-6 m in
+        0.34 s against 0.69 s; two-link arm under gravity, 2 × 8 elements, 1.5 s: 1.6e-6 m in
+        0.30 s against 0.76 s; docs/validation.md §V39).
+        Adaptive: 'cvodes' (variable-order BDF, stiff, exact Jacobian), 'adams' (CVODES
+        Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the step)
+        and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.
         'radau5' (:mod:`flexarm_ocp.simulation.radau5`: adaptive Radau IIA of order 5 in the
         manner of RADAU5, numeric linear algebra, any number of coordinates, Python callables
         called directly) weights velocity errors by the step, so its L-stable steps damp
-        element modes the positions do not see at ``rtol`` (docs/formulation.md §F9): two-link
-        arm under gravity, 8 elements per link, 1.5 s: 0.3–1.2 s at rtol 1e-4–1e-5 with the
-        tip within 1e-5 m, where cvodes takes 18–95 s.  Where the damped modes matter (the seed
-        arm released from its static equilibrium) it needs rtol ≤ 1e-6 and is no faster than
-        cvodes (benchmarks/bench_radau5.py).  Fixed
+        element modes the positions do not see at ``rtol`` (docs/formulation.md §F9): the
+        positions are accurate to the tolerance, the elastic rates of unresolved modes are not
+        (they are damped).  Where the damped modes matter (the seed arm released from its
+        static equilibrium, which excites every mode) it takes many more steps.  Fixed
         step ``step_size``: 'rosenbrock' (linearly implicit, L-stable, order 5) damps modes
         with ω·step ≫ 1 numerically and may fail on violent transients; 'rk4' (explicit) is
         only for non-stiff models (ω_max·step < 2.8); 'radau'
         (:mod:`flexarm_ocp.simulation.radau`: Radau IIA, order 5, L-stable, on the implicit
-        equations; with ``compiled=True`` the fastest method here, seed arm 8 elements 10 s at
-        1 ms: 0.2 s, tip within 3e-6 m).
+        equations; with ``compiled=True`` seed arm 8 elements 10 s at 1 ms: 0.2 s, tip within
+        3e-6 m).
         The fixed-step methods resolve the modes their step resolves and damp the others;
         where those carry much energy (the default start below: released from the static
         equilibrium) that changes the motion, so check against an adaptive run.  'radau'
@@ -306,7 +314,10 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         smaller steps; it cannot call Python (no ``torque(t, x)``, no continuous controller,
         a ``joint_motion(t)`` only when it traces).
     rtol, atol : float, optional
-        Tolerances of the adaptive methods (rtol at most :data:`MAX_RTOL` = 1e-2).
+        Tolerances of the adaptive methods (rtol at most :data:`MAX_RTOL` = 1e-2).  Default
+        rtol 1e-5, atol 1e-7 for 'radau5' (RADAU5 applies 0.1 rtol^(2/3) per step), 1e-8 and
+        1e-10 for the others; an rtol given alone comes with atol = rtol/100 for 'radau5',
+        1e-10 for the others.
     control_period : float, optional
         Sampling period (s) of ``controller``.
     hold : {'zoh', 'linear'}, optional
@@ -326,13 +337,16 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         Clip applied torques to the links' ``torque_limit`` (default False: unlimited).
     max_deflection : float, optional
         Blow-up threshold (m) on every elastic nodal deflection; default each link's length.
-    compiled : bool, optional
-        Evaluate the right-hand side and its Jacobian as C compiled with the system compiler
-        (:mod:`flexarm_ocp.numerics.compiling`; cached on disk, about 1 s to compile at 8
-        elements the first time): 2.3× faster on the seed arm at 8 elements.  A right-hand
-        side that calls Python — torque(t, x), a continuous controller, a callable joint motion
-        — is not compiled (a digital controller's is: the controller runs between integrator
-        calls).
+    compiled : bool or 'auto', optional
+        'auto' (default): with 'radau5' and a C compiler on PATH, its stage residuals — the one
+        function every Newton iteration calls — are compiled at -O1 (about 1 s the first time
+        for an arm, cached on disk; 0.95 s for the seed arm with exact kinematics at 8
+        elements); otherwise nothing is compiled.  True: the whole right-hand side and its
+        Jacobian as C compiled with the system compiler
+        (:mod:`flexarm_ocp.numerics.compiling`; cached on disk): 2.3× faster with 'cvodes' on
+        the seed arm at 8 elements.  A right-hand side that calls Python — torque(t, x), a
+        continuous controller, a callable joint motion — is not compiled (a digital
+        controller's is: the controller runs between integrator calls).
         ``stats["compiled"]`` says whether compiled code ran.  A traced callable is not
         compiled (it would be compiled anew on every run).
     progress : callable, optional
@@ -374,13 +388,17 @@ def _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt, m
               atol, control_period, hold, step_size, saturate, max_deflection, compiled,
               progress, wall0):
     """The body of :func:`simulate` (same arguments; ``wall0`` its start time)."""
+    python_input = (callable(torque) or (controller is not None and control_period is None)
+                    or (callable(joint_motion) and not isinstance(joint_motion, ca.Function)))
+    method, rtol, atol, compiled = resolved_method(model, method, rtol, atol, compiled,
+                                                   python_input)
     req = checked_request(model, t_final, x0, torque, controller, joint_motion, output_dt,
                           method, rtol, atol, control_period, hold, step_size, max_deflection)
     callable_or_none(progress, "progress", "progress(t, t_final)")
     limits = model.torque_limits
     clip = (lambda v: np.clip(v, -limits, limits)) if saturate else (lambda v: v)
     march = req.integrator(model, method, req.rtol, req.atol, req.sub,
-                           limits if saturate else None, bool(compiled))
+                           limits if saturate else None, compiled)
     run = _Run(model, req.grid, march, _reporting(blowup_check(model, req.max_deflection),
                                                   progress, req.grid[-1]), clip)
     if req.unresolved:   # a fixed step that would damp the arm's vibration away: not run
@@ -406,6 +424,9 @@ def _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt, m
         fast = np.max(np.nan_to_num(rates, nan=0.0), initial=0.0)
     for msg in unstiffened_validity_messages(model, fast):
         warnings.warn(msg, FlexarmWarning, stacklevel=3)
+    bent = large_bending_message(model, x[:, :model.nq]) if x.size and not failure else None
+    if bent:   # a run that blew up says so in its message instead
+        warnings.warn(f"{model.arm.name}: {bent}", FlexarmWarning, stacklevel=3)
     res = SimulationResult.from_model(model, t_out, x, tau, t_requested=req.grid[-1])
     bad = _first_non_finite(res)
     if bad is not None:   # the honest end of the run: the last sample where all is finite

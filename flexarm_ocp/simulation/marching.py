@@ -276,7 +276,7 @@ class March(ABC):
             callback.bad_t = None
         # compiled code runs whenever it was asked for and no Python callable is inside (also
         # when the compiled integrator comes from the model's cache, built by an earlier run)
-        self.compiled_used |= self.compiled and compilable(callback)
+        self.compiled_used |= bool(self.compiled) and compilable(callback)
         if not self.captures_output:
             return self._run(F, x0, U, kind, callback)
         with captured() as out:   # CasADi's diagnostics: folded into the reason on failure

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.errors import FlexarmError, ModelInputError
 from ..core.validation import callable_or_none, not_allowed, one_line, positive
+from ..numerics.compiling import compiler
 from .integrators import integrator_class
 
 #: the largest relative tolerance of the adaptive methods
@@ -33,6 +34,70 @@ RK4_LIMIT = 2.78
 #: period); beyond, the L-stable methods damp the arm's vibration away or their Newton
 #: iteration diverges
 RESOLVE_LIMIT = 0.5
+#: (rtol, atol) of a method when neither is given.  'radau5' (the default for the consistent
+#: model) at rtol 1e-5 puts the tip within 6e-6 m of a converged reference on the seed arm's
+#: free swing and within 1.5e-6 m on the two-link arm's (docs/validation.md §V39); CVODES keeps
+#: the tolerances it always had
+DEFAULT_TOLERANCES = {"radau5": (1e-5, 1e-7)}
+CVODES_TOLERANCES = (1e-8, 1e-10)
+
+
+def resolved_method(model, method, rtol, atol, compiled, python_input=False):
+    """What ``method='auto'``, ``compiled='auto'`` and unset tolerances mean for a model.
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model.
+    method : str
+        A method name or ``'auto'``: 'radau5' for the geometrically consistent model (either
+        stiffening), 'cvodes' for the paper's unstiffened model (its run as published) and for
+        an input that is a Python callable (CVODES evaluates one that traces inside its graph;
+        'radau5' would call it from Python at every stage).
+    rtol, atol : float or None
+        None: :data:`DEFAULT_TOLERANCES` of the method (:data:`CVODES_TOLERANCES` for the
+        others); an atol left unset with rtol given is rtol/100 for 'radau5' and 1e-10 for
+        the others (as before 'radau5' existed).
+    compiled : bool or 'auto'
+        'auto': with 'radau5' and a C compiler on PATH, the stage residuals are compiled
+        (:class:`~flexarm_ocp.simulation.radau5.ArmFunctions`, ``'hot'``); else nothing is.
+    python_input : bool, optional
+        The torque, the continuous controller or the joint motion is a Python callable.
+
+    Returns
+    -------
+    method : str
+    rtol, atol : float or None
+        As given when not None (checked later by :func:`checked_request`).
+    compiled : bool or 'hot'
+
+    Raises
+    ------
+    ModelInputError
+        For a ``compiled`` that is not True, False or 'auto'.
+    """
+    if isinstance(method, str) and method == "auto":
+        method = ("radau5" if getattr(model, "geometric_stiffening", False) and not python_input
+                  else "cvodes")
+    r0, a0 = (DEFAULT_TOLERANCES.get(method, CVODES_TOLERANCES) if isinstance(method, str)
+              else CVODES_TOLERANCES)   # an unknown method is refused by checked_request
+    if atol is None:
+        atol = a0 if rtol is None else (
+            rtol / 100 if method in DEFAULT_TOLERANCES and _number(rtol) else a0)
+    rtol = r0 if rtol is None else rtol
+    if isinstance(compiled, str) and compiled == "auto":
+        compiled = "hot" if method == "radau5" and compiler() is not None else False
+    elif not isinstance(compiled, (bool, np.bool_)):
+        raise not_allowed("compiled", compiled, "use True, False or 'auto'")
+    return method, rtol, atol, compiled if isinstance(compiled, str) else bool(compiled)
+
+
+def _number(x):
+    """Whether x is a positive finite number (a bad rtol is refused later, with its name)."""
+    try:
+        return math.isfinite(float(x)) and float(x) > 0
+    except (TypeError, ValueError):
+        return False
 
 
 @dataclass(frozen=True)

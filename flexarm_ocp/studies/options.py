@@ -346,7 +346,7 @@ _PLAN = {"goal": angles, "start": angles, "duration": duration, "free_time": fla
 TASK_OPTIONS = {
     "modes": {"clamped": flag, "at": angles, "no_gravity": flag, "count": count},
     "simulate": {"t_final": positive, "torque": lambda n, v: numbers_list(n, v),
-                 "theta0": angles, "output_dt": positive, "method": choice(METHODS),
+                 "theta0": angles, "output_dt": positive, "method": choice(("auto",) + METHODS),
                  "rtol": positive, "step_size": positive, "compiled": flag},
     "plan": _PLAN,
     "sensitivity": {"move": text, "plan": None},   # ``plan``: a table of plan options

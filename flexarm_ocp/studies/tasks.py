@@ -249,8 +249,8 @@ def _simulate(p, o, shared):
     x0[model.joint_indices] = model.angles_to_q(angles)[model.joint_indices]
     torque = o.get("torque")
     res = simulate(model, o.get("t_final", 2.0), x0=x0, torque=torque,
-                   output_dt=o.get("output_dt"), method=o.get("method", "cvodes"),
-                   rtol=o.get("rtol", 1e-8), compiled=o.get("compiled", False),
+                   output_dt=o.get("output_dt"), method=o.get("method", "auto"),
+                   rtol=o.get("rtol"), compiled=o.get("compiled", "auto"),
                    step_size=o.get("step_size"))
     return res.report(model, driven=torque is not None), res.success, res.message
 
