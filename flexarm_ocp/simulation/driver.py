@@ -289,8 +289,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         CVODES evaluates one that traces inside its graph).  On free swings from rest the
         default reaches a converged reference within 1e-5 m in less time than Exudyn's
         generalized-α needs for the same accuracy (seed arm 8 elements 2 s: 5.4e-6 m in
-        0.34 s against 0.69 s; two-link arm under gravity, 2 × 8 elements, 1.5 s: 1.6e-6 m in
-        0.30 s against 0.76 s; docs/validation.md §V39).
+        0.38 s against 0.92 s; two-link arm under gravity, 2 × 8 elements, 1.5 s: 1.6e-6 m in
+        0.28 s against 0.85 s; 1.6–3.9× on nine arms of 1–3 links and 4–16 elements;
+        docs/validation.md §V39).  The first run of an arm also compiles (about 1–4 s).
         Adaptive: 'cvodes' (variable-order BDF, stiff, exact Jacobian), 'adams' (CVODES
         Adams-Moulton: fewer steps when undamped high modes, not stiffness, limit the step)
         and 'idas' (BDF); they resolve every finite-element mode to ``rtol``.
