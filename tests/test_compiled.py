@@ -44,12 +44,8 @@ def test_compiled_runs_equal_the_virtual_machine(cache):
     assert len(list(cache.glob("*.so"))) == 2   # one library per right-hand side
 
 
-@needs_cc
-def test_large_sources_compile_at_O0_with_the_same_numbers(cache, monkeypatch):
-    """The size rule: above LARGE_SOURCE characters the source is built with FLAGS_LARGE; the
-    radau5 run is the virtual machine's to round-off either way."""
-    model = FlexibleArmModel("lab-rig", elements=3)
-    ref = simulate(model, 0.05, torque=0.05, method="radau5")
+def _record_commands(monkeypatch):
+    """The command lines the compiler module runs from now on (a list filled as it goes)."""
     calls = []
     run = compiled.subprocess.run
 
@@ -57,6 +53,16 @@ def test_large_sources_compile_at_O0_with_the_same_numbers(cache, monkeypatch):
         calls.append(cmd)
         return run(cmd, *args, **kwargs)
     monkeypatch.setattr(compiled.subprocess, "run", spy)
+    return calls
+
+
+@needs_cc
+def test_large_sources_compile_at_O0_with_the_same_numbers(cache, monkeypatch):
+    """The size rule: above LARGE_SOURCE characters the source is built with FLAGS_LARGE; the
+    radau5 run is the virtual machine's to round-off either way."""
+    model = FlexibleArmModel("lab-rig", elements=3)
+    ref = simulate(model, 0.05, torque=0.05, method="radau5")
+    calls = _record_commands(monkeypatch)
     monkeypatch.setattr(compiled, "LARGE_SOURCE", 0)   # every source counts as large
     out = simulate(model, 0.05, torque=0.05, method="radau5", compiled=True)
     builds = [c for c in calls if "-shared" in c]
@@ -94,13 +100,7 @@ def test_the_default_compiles_only_the_stage_residuals_at_O1(cache, monkeypatch)
     model = FlexibleArmModel("lab-rig", elements=3)
     kw = dict(x0=np.zeros(model.nq), torque=0.05)
     ref = simulate(model, 0.2, compiled=False, **kw)
-    calls = []
-    run = compiled.subprocess.run
-
-    def spy(cmd, *args, **kwargs):
-        calls.append(cmd)
-        return run(cmd, *args, **kwargs)
-    monkeypatch.setattr(compiled.subprocess, "run", spy)
+    calls = _record_commands(monkeypatch)
     out = simulate(FlexibleArmModel("lab-rig", elements=3), 0.2, **kw)
     assert out.stats["method"] == ref.stats["method"] == "radau5"
     assert out.stats["compiled"] and not ref.stats["compiled"]
