@@ -165,8 +165,10 @@ def run(args) -> int:
 
 
 def _steps(res):
-    """'914 steps in 0.01 s'."""
-    return f"{res.steps} step{'s' if res.steps != 1 else ''} in {res.wall_time:.2f} s"
+    """'914 radau5 steps in 0.01 s' (the method that ran: --method auto chooses it)."""
+    method = res.stats.get("method")
+    return (f"{res.steps} {method + ' ' if method else ''}step{'s' if res.steps != 1 else ''} "
+            f"in {res.wall_time:.2f} s")
 
 
 def _partial(path):
