@@ -31,8 +31,8 @@ def test_auto_is_radau5_on_the_consistent_model_and_cvodes_on_the_papers(rig):
     out = simulate(plain, 0.05, torque=0.02)
     assert (out.stats["method"], out.stats["rtol"], out.stats["atol"]) == ("cvodes", 1e-8, 1e-10)
     assert out.stats["compiled"] is False
-    # a Python callable runs inside CVODES's graph; a digital controller between radau5 calls
-    assert simulate(rig, 0.05, torque=lambda t, x: [0.02]).stats["method"] == "cvodes"
+    # a Python callable (traced or not) and a digital controller run on radau5 too
+    assert simulate(rig, 0.05, torque=lambda t, x: [0.02]).stats["method"] == "radau5"
     sampled = simulate(rig, 0.05, controller=lambda t, x: [0.02], control_period=0.01)
     assert sampled.stats["method"] == "radau5"
     out = simulate(rig, 0.05, torque=0.02, rtol=1e-7)       # atol follows a given rtol

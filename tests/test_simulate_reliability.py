@@ -309,13 +309,13 @@ class _Held:
 
 
 SLOW = {
-    "cvodes": dict(torque=0.5),
+    "cvodes": dict(torque=0.5, method="cvodes"),
     "radau5": dict(torque=0.5, method="radau5", rtol=1e-7),
     "radau": dict(torque=0.5, method="radau", step_size=1e-5),
     "digital controller": dict(controller=lambda t, x: [-0.5 * x[0]], control_period=1e-4),
     "python callback": dict(controller=_Held()),
     "python joint motion": dict(joint_motion=lambda t: ([0.1 * t * t] if t >= 0 else [0.0],
-                                                        [0.2 * t], [0.2])),
+                                                        [0.2 * t], [0.2]), method="cvodes"),
 }
 
 
@@ -354,15 +354,21 @@ def test_numpy_torque_runs_in_the_graph_with_the_callback_result(rig):
         return [0.2 * np.sin(3 * t) - K @ x]
     with warnings.catch_warnings():
         warnings.simplefilter("error", FlexarmWarning)
-        a = simulate(rig, 0.5, x0=np.zeros(rig.nx), torque=traced, rtol=1e-10, atol=1e-12)
+        a = simulate(rig, 0.5, x0=np.zeros(rig.nx), torque=traced, method="cvodes", rtol=1e-10,
+                     atol=1e-12)
     assert calls[0] <= a.t.size + 10          # 501 outputs; a callback needs thousands
     with pytest.warns(FlexarmWarning, match=r"torque\(t, x\) does not evaluate on CasADi "
                                             r"symbols.*np.where or ca.if_else"):
-        b = simulate(rig, 0.5, x0=np.zeros(rig.nx), torque=branching, rtol=1e-10, atol=1e-12)
+        b = simulate(rig, 0.5, x0=np.zeros(rig.nx), torque=branching, method="cvodes",
+                     rtol=1e-10, atol=1e-12)
     assert a.success and b.success and a.stats["compiled"] is False
     np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-7)
     np.testing.assert_allclose(a.tau[:, 0], [traced(t, x)[0] for t, x in zip(a.t, a.x)],
                                rtol=1e-12, atol=1e-15)
+    calls[0] = 0                    # the default, radau5, evaluates the traced function too
+    c = simulate(rig, 0.5, x0=np.zeros(rig.nx), torque=traced, rtol=1e-8)
+    assert c.stats["method"] == "radau5" and calls[0] <= c.t.size + 10
+    np.testing.assert_allclose(c.x[:, :rig.nq], a.x[:, :rig.nq], rtol=0, atol=1e-6)
 
 
 def test_a_callable_that_traces_wrongly_is_not_used():
@@ -371,7 +377,7 @@ def test_a_callable_that_traces_wrongly_is_not_used():
     m = FlexibleArmModel("lab-rig", elements=1)
     law = lambda t, x: [0.01 * min(float(t), 0.05)]
     with pytest.warns(FlexarmWarning, match="differs from the direct call"):
-        res = simulate(m, 0.1, x0=np.zeros(m.nx), torque=law)
+        res = simulate(m, 0.1, x0=np.zeros(m.nx), torque=law, method="cvodes")
     assert res.success
     np.testing.assert_allclose(res.tau[:, 0], 0.01 * np.minimum(res.t, 0.05), atol=1e-15)
 

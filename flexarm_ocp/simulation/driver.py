@@ -16,7 +16,6 @@ import warnings
 from dataclasses import dataclass
 from typing import Callable
 
-import casadi as ca
 import numpy as np
 
 from ..core.errors import FlexarmWarning
@@ -284,10 +283,9 @@ def simulate(model, t_final, x0=None, torque=None, controller=None, joint_motion
         times and control instants are integration breakpoints but are not reported.
     method : {'auto', 'cvodes', 'adams', 'idas', 'radau5', 'rosenbrock', 'rk4', 'radau'}, optional
         'auto' (default): 'radau5' for the geometrically consistent model (either stiffening),
-        'cvodes' for the paper's unstiffened model (the paper's run as published) and for a
-        Python callable input (a torque(t, x), a continuous controller, a joint_motion(t):
-        CVODES evaluates one that traces inside its graph).  On free swings from rest the
-        default reaches a converged reference within 1e-5 m in less time than Exudyn's
+        'cvodes' for the paper's unstiffened model (the paper's run as published).  On free
+        swings from rest the default reaches a converged reference within 1e-5 m in less
+        time than Exudyn's
         generalized-α needs for the same accuracy (seed arm 8 elements 2 s: 5.4e-6 m in
         0.38 s against 0.92 s; two-link arm under gravity, 2 × 8 elements, 1.5 s: 1.6e-6 m in
         0.28 s against 0.85 s; 1.6–3.9× on nine arms of 1–3 links and 4–16 elements;
@@ -389,10 +387,7 @@ def _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt, m
               atol, control_period, hold, step_size, saturate, max_deflection, compiled,
               progress, wall0):
     """The body of :func:`simulate` (same arguments; ``wall0`` its start time)."""
-    python_input = (callable(torque) or (controller is not None and control_period is None)
-                    or (callable(joint_motion) and not isinstance(joint_motion, ca.Function)))
-    method, rtol, atol, compiled = resolved_method(model, method, rtol, atol, compiled,
-                                                   python_input)
+    method, rtol, atol, compiled = resolved_method(model, method, rtol, atol, compiled)
     req = checked_request(model, t_final, x0, torque, controller, joint_motion, output_dt,
                           method, rtol, atol, control_period, hold, step_size, max_deflection)
     callable_or_none(progress, "progress", "progress(t, t_final)")

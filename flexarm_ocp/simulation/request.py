@@ -42,7 +42,7 @@ DEFAULT_TOLERANCES = {"radau5": (1e-5, 1e-7)}
 CVODES_TOLERANCES = (1e-8, 1e-10)
 
 
-def resolved_method(model, method, rtol, atol, compiled, python_input=False):
+def resolved_method(model, method, rtol, atol, compiled):
     """What ``method='auto'``, ``compiled='auto'`` and unset tolerances mean for a model.
 
     Parameters
@@ -51,9 +51,7 @@ def resolved_method(model, method, rtol, atol, compiled, python_input=False):
         The model.
     method : str
         A method name or ``'auto'``: 'radau5' for the geometrically consistent model (either
-        stiffening), 'cvodes' for the paper's unstiffened model (its run as published) and for
-        an input that is a Python callable (CVODES evaluates one that traces inside its graph;
-        'radau5' would call it from Python at every stage).
+        stiffening), 'cvodes' for the paper's unstiffened model (its run as published).
     rtol, atol : float or None
         None: :data:`DEFAULT_TOLERANCES` of the method (:data:`CVODES_TOLERANCES` for the
         others); an atol left unset with rtol given is rtol/100 for 'radau5' and 1e-10 for
@@ -61,8 +59,6 @@ def resolved_method(model, method, rtol, atol, compiled, python_input=False):
     compiled : bool or 'auto'
         'auto': with 'radau5' and a C compiler on PATH, the stage residuals are compiled
         (:class:`~flexarm_ocp.simulation.radau5.ArmFunctions`, ``'hot'``); else nothing is.
-    python_input : bool, optional
-        The torque, the continuous controller or the joint motion is a Python callable.
 
     Returns
     -------
@@ -77,8 +73,7 @@ def resolved_method(model, method, rtol, atol, compiled, python_input=False):
         For a ``compiled`` that is not True, False or 'auto'.
     """
     if isinstance(method, str) and method == "auto":
-        method = ("radau5" if getattr(model, "geometric_stiffening", False) and not python_input
-                  else "cvodes")
+        method = "radau5" if getattr(model, "geometric_stiffening", False) else "cvodes"
     r0, a0 = (DEFAULT_TOLERANCES.get(method, CVODES_TOLERANCES) if isinstance(method, str)
               else CVODES_TOLERANCES)   # an unknown method is refused by checked_request
     if atol is None:
