@@ -76,9 +76,12 @@ def test_large_sources_compile_at_O0_with_the_same_numbers(cache, monkeypatch):
 @needs_cc
 def test_python_driven_runs_are_not_compiled_and_say_so(cache):
     model = FlexibleArmModel("lab-rig", elements=1)
-    res = simulate(model, 0.05, torque=lambda t, x: [0.01], compiled=True)
-    assert res.success and not res.stats["compiled"]
+    res = simulate(model, 0.05, torque=lambda t, x: [0.01], method="cvodes", compiled=True)
+    assert res.success and not res.stats["compiled"]   # a callback inside CVODES's graph
     assert not list(cache.glob("*.so"))
+    # radau5 (the default) calls the torque between its compiled equations
+    res = simulate(model, 0.05, torque=lambda t, x: [0.01], compiled=True)
+    assert res.success and res.stats["compiled"] and res.stats["method"] == "radau5"
 
 
 @needs_cc
