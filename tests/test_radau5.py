@@ -3,12 +3,14 @@
 References: tight CVODES runs of the same model (BDF at rtol 1e-11, Adams at 1e-12), the
 method's order 5 at fixed steps on a smooth problem, and conservation of energy on an undamped
 swing."""
+import casadi as ca
 import numpy as np
 import pytest
 
 from flexarm_ocp.model.lagrangian import FlexibleArmModel
 from flexarm_ocp.model.presets import load_arm
-from flexarm_ocp.simulation import adaptive_radau
+from flexarm_ocp.simulation import adaptive_radau, radau5
+from flexarm_ocp.simulation.callables import InGraph, PyFunction
 from flexarm_ocp.simulation.driver import simulate
 from helpers import relative_energy_drift
 
@@ -133,3 +135,17 @@ def test_failures_are_reported_with_the_time(model, monkeypatch):
     out = simulate(model, 0.05, x0=np.zeros(model.nq), method="radau5")
     assert not out.success and out.t[-1] == 0.0
     assert "Newton iteration did not converge" in out.message and "t = 0 s" in out.message
+
+
+def test_a_traced_feedback_law_is_differentiated_exactly(model):
+    """The Newton matrix's −B ∂τ/∂x of a traced torque(t, x) is its CasADi Jacobian (here
+    −K for τ = −K x + sin 5t); a Python call, which cannot be differentiated, gets none
+    (forward differences instead)."""
+    K = np.arange(1.0, model.nx + 1)
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", model.nx)
+    law = InGraph(ca.Function("law", [t, x], [-ca.dot(ca.DM(K), x) + ca.sin(5 * t)]),
+                  "controller(t, x)", compilable=False)
+    D = radau5._traced_jacobian(law, model.nx)(0.3, np.ones(model.nx))
+    np.testing.assert_array_equal(np.ravel(D), -K)
+    call = PyFunction("torque(t, x)", lambda t, x: [0.0], model.nx, 1)
+    assert radau5._traced_jacobian(call, model.nx) is None

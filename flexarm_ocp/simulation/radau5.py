@@ -6,8 +6,9 @@ callbacks) or, with the joints prescribed, the elastic rows with p = [θ; θ̇; 
 coordinates as unknowns.  Two CasADi functions serve every step: the residual mapped over the
 three stages and (M, R_q, R_v); both are built once per model and called with
 :class:`~flexarm_ocp.numerics.fastcall.FastFunction`.  A Python ``torque(t, x)`` or
-``joint_motion(t)`` is called directly (no CasADi callback); the Jacobian then adds −B ∂τ/∂x by
-forward differences.
+``joint_motion(t)`` is called directly (no CasADi callback; one that traced, through its CasADi
+function); the Jacobian then adds −B ∂τ/∂x, exact for a traced torque, else by forward
+differences.
 
 Output intervals with the same input are one integration segment, their ends read off the
 collocation polynomial; steps land on input breakpoints and chunk ends.  The integrator's state
@@ -237,10 +238,12 @@ class AdaptiveRadauMarch(March):
 
     def _feedback(self, F, callback, clip):
         """Equations of a Python torque(t, x): called at every stage; the Jacobian adds
-        −B ∂τ/∂x by forward differences."""
+        −B ∂τ/∂x, exact for a callable that traced (its CasADi function differentiated once
+        per run), else by forward differences."""
         fn = self._python(callback.function, callback.label)
         tau = lambda t, q, v: clip(fn(t, np.r_[q, v]))
-        B, n = self.model.input_matrix, F.n
+        B, n, lim = self.model.input_matrix, F.n, self.limits
+        dtau = _traced_jacobian(callback, self.model.nx)
 
         def residual3(ts, Q, V, A):
             P = np.column_stack([tau(ts[i], Q[:, i], V[:, i]) for i in range(3)])
@@ -249,14 +252,32 @@ class AdaptiveRadauMarch(March):
         def jacobian(t, q, v, a):
             x, t0 = np.r_[q, v], tau(t, q, v)
             M, Rq, Rv = F.jacobian(q, v, a, t0)
-            D = np.empty((t0.size, x.size))
-            for i in range(x.size):
-                d = 1e-7 * max(1.0, abs(x[i]))
-                xp = x.copy()
-                xp[i] += d
-                D[:, i] = (tau(t, xp[:n], xp[n:]) - t0) / d
+            if dtau is not None:
+                D = dtau(t, x).reshape(t0.size, x.size)
+                if lim is not None:   # a saturated torque does not move with the state
+                    D[np.abs(fn(t, x)) >= lim] = 0.0
+            else:
+                D = np.empty((t0.size, x.size))
+                for i in range(x.size):
+                    d = 1e-7 * max(1.0, abs(x[i]))
+                    xp = x.copy()
+                    xp[i] += d
+                    D[:, i] = (tau(t, xp[:n], xp[n:]) - t0) / d
             BD = B @ D
             return M, Rq - BD[:, :n], Rv - BD[:, n:]
 
         return Equations(residual3, lambda t, q, v, a: F.residual(q, v, a, tau(t, q, v)),
                          jacobian)
+
+
+def _traced_jacobian(callback, nx):
+    """∂τ/∂x of a traced torque(t, x) as a FastFunction (t, x) -> nu × nx, or None when the
+    callback is a Python call (or its function cannot be differentiated on SX symbols)."""
+    fn = getattr(callback, "fn", None)
+    if not isinstance(fn, ca.Function) or fn.n_in() != 2:
+        return None
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", nx)
+    try:
+        return FastFunction(ca.Function("dtau_dx", [t, x], [ca.densify(ca.jacobian(fn(t, x), x))]))
+    except RuntimeError:   # an MX-only function: forward differences instead
+        return None
