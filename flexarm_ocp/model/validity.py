@@ -23,7 +23,8 @@ BENT_FRACTION = 0.1
 
 __all__ = ["RATE_FRACTION", "SAG_FRACTION", "BEND_LIMIT", "linear_sag", "sag_ratio",
            "first_clamped_frequency", "mass_matrix_positive_under_sag",
-           "unstiffened_validity_messages", "bending_ratios", "large_bending_message"]
+           "unstiffened_validity_messages", "bending_ratios", "large_bending_message",
+           "nodal_deflection_rows"]
 
 #: joint rates above this fraction of the first clamped frequency need the stiffened model
 RATE_FRACTION = 0.1
@@ -214,11 +215,32 @@ def bending_ratios(model, q):
     """
     q = np.atleast_2d(np.asarray(q, float))
     out = np.zeros(len(model.links))
-    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
-        w = q[:, s] @ np.asarray(lm.basis)[0::2].T   # nodal deflections (basis rows of w)
+    for i, (D, link) in enumerate(zip(nodal_deflection_rows(model), model.arm.links)):
+        w = q @ D.T
         if w.size:
             out[i] = np.max(np.abs(np.nan_to_num(w)), initial=0.0) / link.length
     return out
+
+
+def nodal_deflection_rows(model):
+    """Per link, the matrix D with D q = the link's elastic nodal deflections w (m).
+
+    Parameters
+    ----------
+    model : FlexibleArmModel
+        The model (nodal or modally reduced: the nodal values of Φ η).
+
+    Returns
+    -------
+    list of ndarray (nodes, nq)
+        One per link; a link without elastic coordinates has none (0 rows).
+    """
+    rows = []
+    for s, lm in zip(model.elastic_slices, model.links):
+        D = np.zeros((lm.basis.shape[0] // 2, model.nq))
+        D[:, s] = lm.basis[0::2]   # the deflection rows of the basis (slopes between)
+        rows.append(D)
+    return rows
 
 
 def large_bending_message(model, q):

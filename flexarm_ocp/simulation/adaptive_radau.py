@@ -258,10 +258,8 @@ class Radau5:
     def _dense(t, t0, q0, v0, W, h):
         """The collocation polynomial at the times t (array) in (t₀, t₀ + h): rows [q; v]."""
         s = (np.asarray(t, float) - t0) / h
-        powers = s[:, None] ** np.arange(4)
-        val = powers @ _BASIS[:, 1:]                            # (len(t), 3): stage weights
-        integ = (powers * s[:, None] / np.arange(1, 5)) @ _BASIS[:, 1:]
-        return np.hstack([q0 + h * (np.outer(s, v0) + integ @ W.T), v0 + val @ W.T])
+        val, integ = collocation_weights(s)                     # rows: nodes 0, c_1, c_2, c_3
+        return np.hstack([q0 + h * (np.outer(s, v0) + integ[1:].T @ W.T), v0 + val[1:].T @ W.T])
 
     def _predict(self, h):
         """Starting stage increments: the last step's collocation polynomial extrapolated
@@ -270,7 +268,7 @@ class Radau5:
             return np.outer(self.a, C) * h
         h_old, W_old = self.poly
         s = 1.0 + C * (h / h_old)
-        val = ((s[:, None] ** np.arange(4)) @ _BASIS[:, 1:]).T   # L_j(s), nodes c_1..c_3
+        val = collocation_weights(s)[0][1:]                      # L_j(s), nodes c_1..c_3
         return W_old @ val - W_old[:, 2:3]
 
     def _step(self, h):

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..core.errors import ModelInputError
 from ..core.validation import not_allowed, one_line, show
+from ..model.validity import nodal_deflection_rows
 from .callables import InGraph, python_input
 
 #: largest |joint angle| of an initial state (rad): beyond, a double cannot resolve the angle
@@ -356,11 +357,8 @@ def blowup_check(model, max_deflection):
         check(X, times) -> (index, message) of the first non-finite sample or of the first
         with a nodal deflection beyond the threshold; None if none.
     """
-    rows, lim, names = [], [], []
-    for i, (s, lm, link) in enumerate(zip(model.elastic_slices, model.links, model.arm.links)):
-        D = np.zeros((lm.basis.shape[0] // 2, model.nq))
-        D[:, s] = lm.basis[0::2]
-        rows.append(D)
+    rows, lim, names = nodal_deflection_rows(model), [], []
+    for i, (D, link) in enumerate(zip(rows, model.arm.links)):
         lim += [link.length if max_deflection is None else max_deflection] * D.shape[0]
         names += [f"w{i + 1}_{n}" for n in range(2, D.shape[0] + 2)]
     D, lim = np.vstack(rows), np.array(lim)
