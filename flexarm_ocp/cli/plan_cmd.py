@@ -46,7 +46,13 @@ def add_parser(sub, arm_argument):
                    help="bound on each link's tip deflection from its base tangent along the "
                         "move, in m (one, or one per link), or 'none'; default 10 %% of each "
                         "link's length, the limit of the model's small-slope kinematics")
-    p.add_argument("--intervals", type=positive_int("--intervals"), default=100, metavar="N")
+    p.add_argument("--intervals", type=_intervals, default="auto", metavar="auto|N",
+                   help="collocation intervals: 'auto' (default) refines the mesh until each "
+                        "interval's estimated error is within --mesh-tolerance; N: N equal "
+                        "intervals")
+    p.add_argument("--mesh-tolerance", type=positive_float("--mesh-tolerance"), metavar="M",
+                   help="with --intervals auto: bound on each interval's estimated local "
+                        "error as a tip length, in m (default 1e-3 of the arm's reach)")
     p.add_argument("--degree", type=positive_int("--degree"), default=3, metavar="D")
     add_model_options(p)
     p.add_argument("--baseline", choices=("zv", "zvd", "zvdd", "ei"), metavar="zv|zvd|zvdd|ei",
@@ -81,6 +87,13 @@ def add_parser(sub, arm_argument):
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(run=run)
+
+
+def _intervals(text):
+    """``--intervals``: 'auto' or an integer >= 2."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    return positive_int("--intervals")(text)
 
 
 def _limits(text):
@@ -149,6 +162,7 @@ def run(args) -> int:
     settings = {"goal": args.goal, "start": args.start, "free_time": args.free_time,
                 "duration": None if args.free_time else (args.duration or 1.0),
                 "torque_limit": args.torque_limit, "intervals": args.intervals,
+                "mesh_tolerance": args.mesh_tolerance,
                 "deflection_limit": args.deflection_limit,
                 "degree": args.degree, "no_verify": args.no_verify,
                 "uncertainty": args.robust, "samples": args.samples,

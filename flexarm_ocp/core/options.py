@@ -130,20 +130,27 @@ class Grid:
 
     Parameters
     ----------
-    intervals : int, optional
-        N intervals (2…5000).
+    intervals : "auto" or int, optional
+        "auto" (default): start from 100 equal intervals and refine the mesh where the
+        estimated discretisation error exceeds its share of ``tolerance`` (docs/formulation.md
+        §F8, Mesh refinement); an int N (2…5000): N equal intervals, no refinement.
     degree : int, optional
         Collocation points per interval (1…9).
     scheme : {"radau", "legendre"}, optional
         Collocation points.
     planning_modes : "auto", "all" or int, optional
         Elastic modes kept in the planning dynamics: by default those the grid resolves.
+    tolerance : float, optional
+        With ``intervals="auto"``: the bound on each interval's estimated local error, as a
+        tip length (m); default 1e-3 of the arm's reach (the vibration such errors leave
+        measured at 0.03–0.09 of the largest, docs/validation.md §V44).
     """
 
-    intervals: int = 100
+    intervals: object = "auto"
     degree: int = 3
     scheme: str = "radau"
     planning_modes: object = "auto"
+    tolerance: float | None = None
 
 
 

@@ -99,13 +99,15 @@ class CPlan:
 _LAGRANGE = """\
 void PFX_plan_sample(double t, double *angles, double *tau)
 {
-  int i, j, r, k;
+  int i, j, r, k = 0, hi = PFX_INTERVALS - 1;
   double s, L[PFX_NODES];
   if (t < 0.0) t = 0.0;
   if (t > PFX_DURATION) t = PFX_DURATION;
-  k = (int)(t / PFX_H);
-  if (k > PFX_INTERVALS - 1) k = PFX_INTERVALS - 1;
-  s = (t - k * PFX_H) / PFX_H;
+  while (k < hi) {   /* the last boundary <= t (the mesh may be refined, not uniform) */
+    int mid = (k + hi + 1) / 2;
+    if (PFX_TB[mid] <= t) k = mid; else hi = mid - 1;
+  }
+  s = (t - PFX_TB[k]) / (PFX_TB[k + 1] - PFX_TB[k]);
   for (j = 0; j < PFX_NODES; ++j) {   /* Lagrange basis on the interval's points */
     double p = 1.0;
     for (r = 0; r < PFX_NODES; ++r)
@@ -169,10 +171,10 @@ def plan_export(plan, interp_c):
             pts = np.vstack([sol["X"][k], sol["Xc"][k]])
             vals[k, :, :nu] = pts[:, :nq] @ rows.T
             vals[k, :, nu:] = pts[:, 2 * nq:]
-        h = plan.duration / N
         data = (f"#define PFX_INTERVALS {N}\n#define PFX_NODES {c.size}\n"
-                f"#define PFX_DURATION {plan.duration!r}\n#define PFX_H {h!r}\n"
-                + c_array("PFX_C", c) + c_array("PFX_VALUES", vals) + _LAGRANGE)
+                f"#define PFX_DURATION {plan.duration!r}\n"
+                + c_array("PFX_TB", np.asarray(plan.t_knots, float)) + c_array("PFX_C", c)
+                + c_array("PFX_VALUES", vals) + _LAGRANGE)
         how = (f"the collocation polynomial of degree {c.size - 1} of each of the {N} "
                "intervals (Lagrange basis through its start and collocation points)")
     return CPlan(description=f"plan of {plan.duration:.6g} s: angles and torques {how}; "

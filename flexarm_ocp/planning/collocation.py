@@ -24,51 +24,8 @@ import casadi as ca
 import numpy as np
 
 from .derivatives import constraint_jacobian, lagrangian_hessian, objective_gradient
+from .grid import collocation_matrices, mesh_fractions, mesh_times
 from .terminal import terminal_indices
-
-
-def collocation_matrices(degree, scheme):
-    """Collocation points, derivative matrix, end weights and quadrature weights.
-
-    Parameters
-    ----------
-    degree : int
-        Number of collocation points d per interval.
-    scheme : {"radau", "legendre"}
-        Point family.
-
-    Returns
-    -------
-    c : ndarray (d + 1,)
-        Points, c[0] = 0.
-    C : ndarray (d + 1, d + 1)
-        C[j, r] = dL_j/dc at c_r.
-    D : ndarray (d + 1,)
-        L_j(1).
-    W : ndarray (d,)
-        Quadrature weights of the collocation points (exact to degree 2d − 2 for Radau).
-    """
-    c = np.concatenate([[0.0], ca.collocation_points(degree, scheme)])
-    d = degree
-    C = np.zeros((d + 1, d + 1))
-    D = np.zeros(d + 1)
-    for j in range(d + 1):
-        p = np.poly1d([1.0])
-        for r in range(d + 1):
-            if r != j:
-                p *= np.poly1d([1.0, -c[r]]) / (c[j] - c[r])
-        D[j] = p(1.0)
-        dp = np.polyder(p)
-        C[j] = dp(c)
-    W = np.zeros(d)
-    for j in range(1, d + 1):
-        p = np.poly1d([1.0])
-        for r in range(1, d + 1):
-            if r != j:
-                p *= np.poly1d([1.0, -c[r]]) / (c[j] - c[r])
-        P = np.polyint(p)
-        W[j - 1] = P(1.0) - P(0.0)
-    return c, C, D, W
 
 
 @dataclass
@@ -127,6 +84,8 @@ class Settings:
     deflection_rows: np.ndarray = None
     deflection_scale: np.ndarray = None
     deflection_bound: np.ndarray = None
+    # the mesh: each interval's share of the duration (N,), summing to 1; None: uniform (T/N)
+    fractions: np.ndarray = None
 
 
 @dataclass
@@ -165,6 +124,7 @@ class Transcription:
         self.c, self.C, self.D, self.W = collocation_matrices(s.degree, s.scheme)
         nq, nu = system.nq, system.nu
         self.nxs = 2 * nq + (nu if s.torque_state else 0)
+        self.fractions = mesh_fractions(s.intervals, s.fractions)
         self._build()
 
     # ---------------------------------------------------------------- helpers
@@ -191,7 +151,8 @@ class Transcription:
         Ac = ca.SX.sym("Ac", nq, d)
         U = ca.SX.sym("U", nu)
         T = ca.SX.sym("T")
-        h = T * sc.T / s.intervals
+        frac = ca.SX.sym("F")            # the interval's share of T (a constant of the mesh)
+        h = T * sc.T * frac
         Xall = [X0 * xs_scale] + [Xc[:, j] * xs_scale for j in range(d)]
         u = U * (sc.u if s.torque_state else sc.tau)
         g_col, g_dyn, g_path = [], [], []
@@ -204,7 +165,7 @@ class Transcription:
             a = Ac[:, r - 1] * sc.a
             deriv = sum(self.C[j, r] * Xall[j] for j in range(d + 1))
             rhs = ca.vertcat(dq, a, u) if s.torque_state else ca.vertcat(dq, a)
-            g_col.append((deriv - h * rhs) / (xs_scale * sc.T / s.intervals))
+            g_col.append((deriv - h * rhs) / (xs_scale * sc.T * frac))
             g_dyn.append(sys_.residual(q, dq, a, tau) / sc.residual)
             if s.deflection_rows is not None:   # linear in q: rows of the dynamics block
                 g_path.append(ca.mtimes(ca.DM(s.deflection_rows), q) / s.deflection_scale)
@@ -220,7 +181,7 @@ class Transcription:
                 L += s.w_tip * (sys_.tip(q) / s.tip_ref) ** 2
             cost += self.W[r - 1] * h * L / s.T_ref
         X_end = sum(self.D[j] * Xall[j] for j in range(d + 1)) / xs_scale
-        return ca.Function("interval", [X0, Xc, Ac, U, T],
+        return ca.Function("interval", [X0, Xc, Ac, U, T, frac],
                            [ca.vertcat(*g_col), ca.vertcat(*g_dyn, *g_path), X_end, cost])
 
     # ------------------------------------------------------------------ build
@@ -254,7 +215,8 @@ class Transcription:
         Ac = ca.horzcat(*[ca.reshape(w[lay.A[i]], nq, d) for i in range(N)])
         U = ca.horzcat(*[w[lay.U[i]] for i in range(N)])
         T = w[lay.T]
-        g_col, g_dyn, X_end, cost = F(X0, Xc, Ac, U, ca.repmat(T, 1, N))
+        g_col, g_dyn, X_end, cost = F(X0, Xc, Ac, U, ca.repmat(T, 1, N),
+                                      ca.DM(self.fractions).T)
         g = [ca.vec(g_col), ca.vec(g_dyn), ca.vec(X_end - XN)]
         J = ca.sum2(cost)
         self._time_cost_rate = s.w_time * self.scales.T / s.T_ref if s.free_time else 0.0
@@ -279,9 +241,8 @@ class Transcription:
             :mod:`flexarm_ocp.planning.derivatives`.
         """
         if getattr(self, "_hessian", None) is None:
-            self._hessian = lagrangian_hessian(self._interval, self.layout,
-                                               self.settings.intervals, self.layout.n,
-                                               self.ng, self._terminal_part())
+            self._hessian = lagrangian_hessian(self._interval, self.layout, self.fractions,
+                                               self.layout.n, self.ng, self._terminal_part())
         return self._hessian
 
     def jacobian(self):
@@ -294,7 +255,7 @@ class Transcription:
         """
         if getattr(self, "_jacobian", None) is None:
             self._jacobian = constraint_jacobian(
-                self._interval, self.layout, self.settings.intervals, self.layout.n,
+                self._interval, self.layout, self.fractions, self.layout.n,
                 ca.Function("g", [self.w], [self.g]), self._terminal_part())
         return self._jacobian
 
@@ -308,7 +269,7 @@ class Transcription:
         """
         if getattr(self, "_gradient", None) is None:
             self._gradient = objective_gradient(
-                self._interval, self.layout, self.settings.intervals, self.layout.n,
+                self._interval, self.layout, self.fractions, self.layout.n,
                 ca.Function("f", [self.w], [self.J, ca.MX(self._time_cost_rate)]),
                 self._terminal_part())
         return self._gradient
@@ -388,15 +349,11 @@ class Transcription:
         Returns
         -------
         tb : ndarray (N + 1,)
-            Interval boundaries k T/N (s).
+            Interval boundaries (s): k T/N on a uniform mesh, T Σ_{i<k} F_i on a refined one.
         tc : ndarray (N, d)
-            Collocation times tb[k] + c_r T/N, r = 1 … d (s).
+            Collocation times tb[k] + c_r h_k, r = 1 … d (s).
         """
-        N = self.settings.intervals
-        h = T / N
-        tb = np.arange(N + 1) * h
-        tc = tb[:-1, None] + h * self.c[None, 1:]
-        return tb, tc
+        return mesh_times(T, self.fractions, self.c)
 
     def unpack(self, wopt):
         """Split a (scaled) solution vector into physical arrays.
@@ -463,32 +420,3 @@ class Transcription:
         if self.terminal is not None:
             w[lay.S] = self.terminal.s_guess if S is None or np.size(S) == 0 else S
         return w
-
-
-def lagrange_weights(c, tau):
-    """Lagrange basis on the points ``c`` evaluated at ``tau``, with its derivatives.
-
-    Parameters
-    ----------
-    c : ndarray (n,)
-        Interpolation points (e.g. an interval's start and collocation points).
-    tau : float
-        Where to evaluate.
-
-    Returns
-    -------
-    L, dL : ndarray (n,)
-        Basis values and their derivatives with respect to tau.
-    """
-    n = c.size
-    L = np.ones(n)
-    dL = np.zeros(n)
-    for j in range(n):
-        others = [r for r in range(n) if r != j]
-        terms = [(tau - c[r]) / (c[j] - c[r]) for r in others]
-        L[j] = np.prod(terms)
-        s = 0.0
-        for m, r in enumerate(others):
-            s += np.prod([t for k, t in enumerate(terms) if k != m]) / (c[j] - c[r])
-        dL[j] = s
-    return L, dL

@@ -44,9 +44,11 @@ def interval_indices(layout, k):
 
 
 def _interval_symbols(interval):
-    """Symbolic inputs of the interval function stacked as z, and its outputs on them."""
+    """Symbolic variables of the interval function stacked as z (its first five inputs), its
+    outputs on them, and its last input: the interval's share of T, a constant of the mesh
+    that the derivatives take as a parameter."""
     ins = interval.sx_in()
-    return ca.vertcat(*[ca.vec(v) for v in ins]), interval.call(ins)
+    return ca.vertcat(*[ca.vec(v) for v in ins[:5]]), interval.call(ins), ins[5]
 
 
 def _nlp_inputs(layout, N, n):
@@ -55,6 +57,11 @@ def _nlp_inputs(layout, N, n):
     x = ca.MX.sym("x", n)
     Z = ca.horzcat(*[x[interval_indices(layout, k).tolist()] for k in range(N)])
     return x, ca.MX.sym("p", 0, 1), Z
+
+
+def _row(fractions):
+    """The mesh as the (1, N) constant row a mapped interval function takes."""
+    return ca.DM(np.asarray(fractions, dtype=float)).T
 
 
 def _to_casadi(m):
@@ -83,17 +90,18 @@ def _terminal_local(terminal, what):
     return ca.Function(f"terminal_{what}", args, [D.nz[:]]), r, c, idx, row0
 
 
-def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
+def lagrangian_hessian(interval, layout, fractions, n, ng, terminal=None):
     """The ``hess_lag`` function of ``casadi.nlpsol``: (x, p, lam_f, lam_g) → triu ∇²L.
 
     Parameters
     ----------
     interval : casadi.Function
-        (X0, Xc, Ac, U, T) → (g_col, g_dyn, X_end, cost) of one interval (SX).
+        (X0, Xc, Ac, U, T, F) → (g_col, g_dyn, X_end, cost) of one interval (SX); F is the
+        interval's share of T.
     layout : Layout
         Positions of the variables in the decision vector.
-    N : int
-        Number of intervals.
+    fractions : ndarray (N,)
+        The mesh: every interval's share of T.
     n, ng : int
         Number of variables and of constraints.
     terminal : (Terminal, ndarray, int), optional
@@ -103,7 +111,8 @@ def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
     -------
     casadi.Function
     """
-    z, (g_col, g_dyn, _, cost) = _interval_symbols(interval)
+    N = len(fractions)
+    z, (g_col, g_dyn, _, cost), frac = _interval_symbols(interval)
     lam_f = ca.SX.sym("lam_f")
     lam_col = ca.SX.sym("lam_col", g_col.numel())
     lam_dyn = ca.SX.sym("lam_dyn", g_dyn.numel())
@@ -112,7 +121,7 @@ def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
     Hs = H.sparsity()
     rows, cols = Hs.get_triplet()
     rows, cols = np.asarray(rows), np.asarray(cols)
-    local = ca.Function("interval_hessian", [z, lam_f, lam_col, lam_dyn], [H.nz[:]])
+    local = ca.Function("interval_hessian", [z, frac, lam_f, lam_col, lam_dyn], [H.nz[:]])
     nnz = rows.size
     # global positions of every interval's nonzeros, in the upper triangle
     R, C = [], []
@@ -143,7 +152,7 @@ def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
     nc, nd = g_col.numel(), g_dyn.numel()
     LC = ca.reshape(lg[:nc * N], nc, N)
     LD = ca.reshape(lg[nc * N:(nc + nd) * N], nd, N)
-    vals = ca.vec(local.map(N)(Z, ca.repmat(lf, 1, N), LC, LD))    # (nnz N,)
+    vals = ca.vec(local.map(N)(Z, _row(fractions), ca.repmat(lf, 1, N), LC, LD))  # (nnz N,)
     if terminal is not None:
         n_h = terminal[0].n_h
         vals = ca.vertcat(vals, t_fun(x[t_idx.tolist()], lf, lg[t_row:t_row + n_h]))
@@ -153,7 +162,7 @@ def lagrangian_hessian(interval, layout, N, n, ng, terminal=None):
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
-def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
+def constraint_jacobian(interval, layout, fractions, n, g_function, terminal=None):
     """The ``jac_g`` function of ``casadi.nlpsol``: (x, p) → (g, ∂g/∂x), assembled per interval.
 
     Rows of g: every interval's collocation rows, then every interval's dynamics rows, then
@@ -166,8 +175,10 @@ def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
     interval : casadi.Function
         The interval function (SX).
     layout : Layout
-    N, n : int
-        Number of intervals and of variables.
+    fractions : ndarray (N,)
+        The mesh: every interval's share of T.
+    n : int
+        Number of variables.
     g_function : casadi.Function
         x → g (the NLP's constraints).
     terminal : (Terminal, ndarray, int), optional
@@ -178,11 +189,12 @@ def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
     -------
     casadi.Function
     """
-    z, (g_col, g_dyn, x_end, _) = _interval_symbols(interval)
+    N = len(fractions)
+    z, (g_col, g_dyn, x_end, _), frac = _interval_symbols(interval)
     rows_local = ca.vertcat(ca.vec(g_col), ca.vec(g_dyn), ca.vec(x_end))
     J = ca.jacobian(rows_local, z)
     r, c = (np.asarray(v) for v in J.sparsity().get_triplet())
-    local = ca.Function("interval_jacobian", [z], [J.nz[:]])
+    local = ca.Function("interval_jacobian", [z, frac], [J.nz[:]])
     nc, nd, ne = g_col.numel(), g_dyn.numel(), x_end.numel()
     ng = (nc + nd + ne) * N + (terminal[0].n_h if terminal is not None else 0)
     R, C = [], []
@@ -207,7 +219,7 @@ def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
     order = m.data.astype(np.int64) - 1          # which triplet each CSC nonzero is
     sparsity = ca.Sparsity(ng, n, m.indptr.tolist(), m.indices.tolist())
     x, p, Z = _nlp_inputs(layout, N, n)
-    vals = ca.vertcat(ca.vec(local.map(N)(Z)), -ca.DM.ones(eye_r.size))
+    vals = ca.vertcat(ca.vec(local.map(N)(Z, _row(fractions))), -ca.DM.ones(eye_r.size))
     if terminal is not None:
         vals = ca.vertcat(vals, t_fun(x[t_idx.tolist()]))
     jac = ca.MX(sparsity, vals[order.tolist()])
@@ -215,7 +227,7 @@ def constraint_jacobian(interval, layout, N, n, g_function, terminal=None):
                        ["g", "jac_g_x"])
 
 
-def objective_gradient(interval, layout, N, n, f_function, terminal=None):
+def objective_gradient(interval, layout, fractions, n, f_function, terminal=None):
     """The ``grad_f`` function of ``casadi.nlpsol``: (x, p) → (f, ∇f), assembled per interval
     (the cost is Σ_k J_k(z_k) plus a term linear in T, whose gradient ``f_function`` gives by
     difference: ∇f = Σ_k P_kᵀ ∇J_k + ∂(f − Σ_k J_k)/∂T e_T).
@@ -224,7 +236,10 @@ def objective_gradient(interval, layout, N, n, f_function, terminal=None):
     ----------
     interval : casadi.Function
     layout : Layout
-    N, n : int
+    fractions : ndarray (N,)
+        The mesh: every interval's share of T.
+    n : int
+        Number of variables.
     f_function : casadi.Function
         x → (f, the linear-in-T part of f) of the NLP.
     terminal : (Terminal, ndarray, int), optional
@@ -234,14 +249,15 @@ def objective_gradient(interval, layout, N, n, f_function, terminal=None):
     -------
     casadi.Function
     """
-    z, outputs = _interval_symbols(interval)
-    local = ca.Function("interval_gradient", [z], [ca.gradient(outputs[3], z)])
+    N = len(fractions)
+    z, outputs, frac = _interval_symbols(interval)
+    local = ca.Function("interval_gradient", [z, frac], [ca.gradient(outputs[3], z)])
     idx = np.concatenate([interval_indices(layout, k) for k in range(N)])
     S = _to_casadi(sp.csc_matrix((np.ones(idx.size), (idx, np.arange(idx.size))),
                                  shape=(n, idx.size)))
     x, p, Z = _nlp_inputs(layout, N, n)
     f, dfdT = f_function(x)
-    grad = ca.mtimes(S, ca.vec(local.map(N)(Z)))
+    grad = ca.mtimes(S, ca.vec(local.map(N)(Z, _row(fractions))))
     if terminal is not None:
         t_fun, tr_, _, t_idx, _ = _terminal_local(terminal, "gradient")
         St = _to_casadi(sp.csc_matrix((np.ones(tr_.size), (t_idx[tr_], np.arange(tr_.size))),

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .collocation import Scales, collocation_matrices
+from .collocation import Scales
+from .grid import collocation_matrices, mesh_fractions, mesh_times
 from .sampling import plan_state
 from .systems import quasi_static_fill
 
@@ -37,11 +38,9 @@ def flexible_guess(pm, rigid, req, T, warm_start=None, to_user=None):
     info : dict
         ``tip_ref``: size of the guess's tip deflection (for the tip objective).
     """
-    N, d, nq = req.intervals, req.degree, pm.nq
-    h = T / N
-    tb = np.arange(N + 1) * h
-    c = collocation_matrices(d, req.scheme)[0]
-    tc = tb[:-1, None] + h * c[None, 1:]
+    nq = pm.nq
+    c = collocation_matrices(req.degree, req.scheme)[0]
+    tb, tc = mesh_times(T, mesh_fractions(req.intervals, req.mesh), c)
     if warm_start is not None and _same_grid(warm_start, req, nq, to_user):
         return _warm_same_grid(pm, warm_start, T)
     if warm_start is not None:
@@ -68,7 +67,7 @@ def _warm_resampled(pm, warm_start, req, T, tb, tc, to_user):
     """A warm start's collocation polynomials resampled onto this grid over [0, T] (through
     the user coordinates when its planning coordinates differ)."""
     N, d, nq = req.intervals, req.degree, pm.nq
-    h = T / N
+    h = np.diff(tb)[:, None]
     Tw = warm_start.duration
     sc = Tw / T
     Xb, _ = plan_state(warm_start, tb * sc)
@@ -91,7 +90,7 @@ def _warm_resampled(pm, warm_start, req, T, tb, tc, to_user):
 def _quasi_static_guess(pm, rigid, req, T, tb, tc):
     """The rigid plan with its quasi-static deflection and its torques (clipped to the limits)."""
     N, d, n, nq = req.intervals, req.degree, pm.n_joints, pm.nq
-    h = T / N
+    h = np.diff(tb)[:, None]
     R = rigid.sol
     th_b, dth_b = R["X"][:, :n], R["X"][:, n:2 * n]
     th_c, dth_c = R["Xc"][:, :, :n].reshape(-1, n), R["Xc"][:, :, n:2 * n].reshape(-1, n)
@@ -184,6 +183,7 @@ def _same_grid(warm_start, req, nq, to_user):
     if to_user is not None and not np.array_equal(warm_start.coordinate_map, to_user):
         return False
     return (r.intervals, r.degree, r.scheme) == (req.intervals, req.degree, req.scheme) \
+        and np.array_equal(o.transcription.fractions, mesh_fractions(req.intervals, req.mesh)) \
         and o.sol["A"].shape[2] == nq
 
 

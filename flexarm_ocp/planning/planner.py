@@ -31,6 +31,7 @@ from ..model.validity import plan_bending_message, unstiffened_validity_messages
 from .collocation import Settings, Transcription
 from .conclusion import conclude
 from .guess import flexible_guess, flexible_scales
+from .refine import refine_mesh
 from .request import (
     DEFAULT_WEIGHTS,
     PlanInputError,
@@ -194,6 +195,10 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
             warm_start = pre
         rigid = _rigid_guess(model, stage, T_min)
         out, pm, to_user, bounds = _solve_flexible(ctx, stage, rigid, T_min, warm_start)
+        mesh = None
+        if stage.mesh_tolerance is not None and out.success:
+            out, stage, mesh = refine_mesh(out, pm, stage, bounds, max_iter=max_iter,
+                                           progress=on_iteration, say=say)
         robust_report = None
         if spec is not None and out.success:
             out, robust_report = robust_solve(model, pm, req, out, bounds, spec,
@@ -203,8 +208,14 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
             out = dataclasses.replace(out, iterations=out.iterations + pre.iterations,
                                       build_time=out.build_time + pre.build_time,
                                       solve_time=out.solve_time + pre.solve_time)
+        if req.mesh_tolerance is not None:   # the result's grid is the final mesh
+            req = dataclasses.replace(req, intervals=out.transcription.settings.intervals,
+                                      mesh=out.transcription.fractions.copy())
         draft = PlanResult.from_solve(model, pm, to_user, req, out, T_min, bounds.constrained)
         extra = {} if spec is None else robust_fields(robust_report)
+        if mesh is not None:
+            extra["mesh"] = mesh
+            extra["message_suffix"] = extra.get("message_suffix", "") + "; " + mesh.line()
         if lifted:   # said in the result's message (one line), not as a warning
             extra["message_suffix"] = extra.get("message_suffix", "") + "; " + "; ".join(lifted)
         if not draft.converged and not req.free_time and T_min is not None \

@@ -33,6 +33,14 @@ MIN_DURATION_ELASTIC = 1.0
 #: largest collocation NLP, in decision variables (N (d nx + d nq + nu) + (N + 1) nx + 1);
 #: IPOPT took 9–20 kB of memory per variable on the seed arm with every mode (2.5–5 GB here)
 MAX_NLP_VARIABLES = 250_000
+#: ``Grid(intervals="auto")``: the first mesh (equal intervals), refined from there
+AUTO_FIRST_INTERVALS = 100
+#: the refinement's default bound on each interval's local error as a tip length, per m of
+#: reach; the vibration these errors leave is 0.03–0.09 of the largest (docs/validation.md
+#: §V44), i.e. at or below the 1e-4 R under which the verification counts a plan as still
+AUTO_TOLERANCE = 1e-3
+#: most refinement rounds (each one a warm-started solve on the split mesh)
+AUTO_ROUNDS = 5
 
 
 def default_weights(free_time):
@@ -78,6 +86,11 @@ class Request:
     deflection_limit : ndarray (n_links,) or None
         Bound on each link's tip deflection from its base tangent along the motion (m), inf
         where unbounded.
+    mesh : ndarray (intervals,) or None
+        Each interval's share of the duration (None: uniform).
+    mesh_tolerance : float or None
+        With ``Grid(intervals="auto")``: the bound on the discretisation's tip error that
+        the mesh refinement meets (m); None on a fixed grid.
     """
 
     start: np.ndarray
@@ -94,6 +107,8 @@ class Request:
     weights: dict = field(default_factory=lambda: dict(DEFAULT_WEIGHTS))
     replay_hold: float = 3.0
     deflection_limit: np.ndarray | None = None   # per link (m), inf where unbounded
+    mesh: np.ndarray | None = None
+    mesh_tolerance: float | None = None
 
 
 # the count message of a per-joint vector (core.validation.vector formats it with n)
@@ -142,7 +157,13 @@ def validate(model, goal, *, start=None, duration=None, free_time=False, limits=
     duration = _duration(duration, free_time)
     lim, rate = _torque_limits(model, limits.torque, limits.torque_rate, free_time)
     lo, hi = _angle_limits(limits.angles, n, goal_v, start_v)
-    intervals = integer(grid.intervals, "intervals", 2, 5000, error=PlanInputError)
+    auto = isinstance(grid.intervals, str) and grid.intervals == "auto"
+    intervals = AUTO_FIRST_INTERVALS if auto else integer(grid.intervals, "intervals", 2, 5000,
+                                                          error=PlanInputError)
+    tolerance = _mesh_tolerance(model, grid.tolerance) if auto else None
+    if grid.tolerance is not None and not auto:
+        raise PlanInputError("a mesh tolerance needs intervals='auto' (a fixed grid is not "
+                             "refined)")
     degree = integer(grid.degree, "degree", 1, 9, error=PlanInputError)
     scheme = one_of(grid.scheme, "scheme", ("radau", "legendre"), error=PlanInputError)
     if np.allclose(goal_v, start_v):
@@ -153,7 +174,17 @@ def validate(model, goal, *, start=None, duration=None, free_time=False, limits=
                    torque_limit=lim, torque_rate_limit=rate, angle_lower=lo, angle_upper=hi,
                    intervals=intervals, degree=degree, scheme=scheme,
                    weights=_weights(weights, free_time), replay_hold=replay_hold,
-                   deflection_limit=deflection_limits(model, limits.deflection))
+                   deflection_limit=deflection_limits(model, limits.deflection),
+                   mesh_tolerance=tolerance)
+
+
+def _mesh_tolerance(model, tolerance):
+    """The refinement's bound on the discretisation's tip error (m), checked."""
+    reach = float(sum(link.length for link in model.arm.links))
+    if tolerance is None:
+        return AUTO_TOLERANCE * reach
+    return positive(tolerance, "tolerance (the mesh refinement's tip error, m)",
+                    error=PlanInputError)
 
 
 def deflection_limits(model, deflection):

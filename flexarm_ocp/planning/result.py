@@ -10,7 +10,7 @@ from ..io.files import atomic_path
 from ..io.trajectory_csv import write_trajectory_csv
 from ..model.lagrangian import FlexibleArmModel
 from ..model.validity import nodal_deflection_rows
-from .collocation import collocation_matrices
+from .grid import collocation_matrices
 from .plots import plot_plan
 from .request import Request
 from .sampling import plan_state
@@ -39,9 +39,7 @@ def peak_tip_deflection(model, x):
 
 def _convergence(check):
     """``reference_convergence`` as JSON (None where not finite)."""
-    if check is None:
-        return None
-    return {"elements": check["elements"], "converged": bool(check["converged"]),
+    return None if check is None else {"elements": check["elements"], "converged": bool(check["converged"]),
             "residual_vibration_m": [float(v) if np.isfinite(v) else None
                                      for v in check["residual_vibration_m"]]}
 
@@ -141,6 +139,8 @@ class PlanResult:
         The input shaper of a shaped move (:func:`flexarm_ocp.shaping.shaped_move`).
     robust : RobustReport or None
         A robust plan's instances and their residuals (:mod:`.robust_report`).
+    mesh : MeshReport or None
+        The mesh refinement's rounds (:mod:`.refine`).
     peak_deflection : ndarray (n_links,) or None
         Each link's largest tip deflection from its base tangent along the planned move
         (m; 0 for a rigid link).
@@ -198,6 +198,7 @@ class PlanResult:
     floating_frame_model: FlexibleArmModel | None = None
     shaper: object | None = None
     robust: object | None = None
+    mesh: object | None = None
     peak_deflection: np.ndarray | None = None
     planning_model: FlexibleArmModel | None = None
     coordinate_map: np.ndarray | None = None
@@ -383,10 +384,9 @@ class PlanResult:
         Returns
         -------
         dict
-            ``status`` (the :attr:`outcome`), ``success``, ``solver_status`` (IPOPT's),
-            ``converged``, ``verified``, ``verification_message``, iterations, times,
-            duration, peak torque, verification figures (None where not computed or not
-            finite), objective, message and the verification note.
+            ``status`` (the :attr:`outcome`), ``success``, ``solver_status``, ``converged``,
+            ``verified``, iterations, times, the grid, duration, peak torque, verification
+            figures (None where not computed or not finite), message and notes.
         """
         def f(v):
             return None if v is None or not np.isfinite(v) else float(v)
@@ -398,6 +398,8 @@ class PlanResult:
                                            else self.replay.final_joint_error),
                 "iterations": self.iterations, "build_time_s": f(self.build_time),
                 "solve_time_s": f(self.solve_time), "duration_s": f(self.duration),
+                "intervals": None if self.solver_outcome is None else self.request.intervals,
+                "mesh_error_m": None if self.mesh is None else f(self.mesh.errors[-1]),
                 "max_torque_nm": f(np.max(np.abs(self.tau))),
                 "residual_vibration_m": f(self.residual_vibration),
                 "rigid_residual_vibration_m": f(self.rigid_residual_vibration),

@@ -78,7 +78,8 @@ def _rigid_transcription(rs, req, T0, tau_ref, free, weights, torque_state, min_
         objective = dict(free_time=free, w_time=weights["time"], w_effort=weights["effort"],
                          w_rate=weights["rate"])
     st = Settings(intervals=req.intervals, degree=req.degree, scheme=req.scheme,
-                  torque_state=torque_state, T_ref=T0, tau_ref=tau_ref, **objective)
+                  torque_state=torque_state, T_ref=T0, tau_ref=tau_ref,
+                  fractions=getattr(req, "mesh", None), **objective)
     return Transcription(rs, scales, st)
 
 

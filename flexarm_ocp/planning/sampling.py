@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .collocation import lagrange_weights
+from .grid import lagrange_weights
 
 
 def plan_state(plan, times):
@@ -33,12 +33,36 @@ def plan_state(plan, times):
         A = np.column_stack([np.interp(times, plan.t, col) for col in acc.T])
         return X, A
     sol = plan.solver_outcome.sol
+    return collocation_state(sol, plan.t_knots, plan.collocation_points, times)
+
+
+def collocation_state(sol, t_knots, c, times):
+    """States and accelerations of a collocation solution at any times of [0, T].
+
+    Parameters
+    ----------
+    sol : dict
+        ``X`` (N + 1, nx) and ``Xc`` (N, d, nx) with x = (q, q̇, τ), physical.
+    t_knots : ndarray (N + 1,)
+        The interval boundaries (any mesh).
+    c : ndarray (d + 1,)
+        Collocation points, c[0] = 0.
+    times : ndarray
+        Times, within [0, T].
+
+    Returns
+    -------
+    X : ndarray (len(times), nx)
+    A : ndarray (len(times), nq)
+        The derivative of the q̇ polynomial.
+    """
     N = sol["X"].shape[0] - 1
-    h = T / N
+    nq = sol["Xc"].shape[2] // 2 if "A" not in sol else sol["A"].shape[2]
+    ks = np.clip(np.searchsorted(t_knots, times, side="right") - 1, 0, N - 1)
     Xs, As = [], []
-    for t in times:
-        k = min(int(t / h), N - 1)
-        L, dL = lagrange_weights(plan.collocation_points, (t - k * h) / h)
+    for t, k in zip(times, ks):
+        h = t_knots[k + 1] - t_knots[k]
+        L, dL = lagrange_weights(c, (t - t_knots[k]) / h)
         pts = np.vstack([sol["X"][k], sol["Xc"][k]])
         Xs.append(L @ pts)
         As.append((dL @ pts)[nq:2 * nq] / h)

@@ -28,7 +28,9 @@ PLAN_SETTINGS = {
     "angle_limits": "one (lower, upper) row per joint (rad)",
     "deflection_limit": "bound on each link's tip deflection from its base tangent (m; inf: "
                         "none; default 10 % of the link's length)",
-    "intervals": "collocation intervals",
+    "intervals": "collocation intervals: 'auto' (refined mesh) or a number of equal ones",
+    "mesh_tolerance": "with intervals 'auto': bound on each interval's local error at the tip "
+                      "(m)",
     "degree": "collocation points per interval",
     "planning_modes": "elastic modes kept in the planning model",
     "no_verify": "skip the replay and the rigid baseline",
@@ -75,6 +77,7 @@ def plan_keywords(settings, *, progress=None):
     free = bool(s.get("free_time", False))
     duration = s.get("duration")
     grid = Grid(**{k: s[k] for k in ("intervals", "degree") if k in s},
+                **({"tolerance": s["mesh_tolerance"]} if "mesh_tolerance" in s else {}),
                 **({"planning_modes": s["planning_modes"]} if "planning_modes" in s else {}))
     limits = Limits(torque=s.get("torque_limit"), torque_rate=s.get("torque_rate_limit"),
                     angles=s.get("angle_limits"), deflection=s.get("deflection_limit"))

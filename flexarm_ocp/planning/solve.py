@@ -152,7 +152,8 @@ def variable_bounds(tr, bounds):
     return lbx, ubx
 
 
-def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time=0.0):
+def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time=0.0,
+          near=False):
     """Solve the transcription with IPOPT.
 
     Parameters
@@ -171,6 +172,9 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
         IPOPT iteration limit.
     build_time : float
         Time already spent building (reported).
+    near : bool, optional
+        The guess is a solution of the same problem on another mesh (no multipliers): start
+        IPOPT's barrier parameter small, as near a solution.
 
     Returns
     -------
@@ -187,6 +191,9 @@ def solve(tr, bounds, guess, warm=None, progress=None, max_iter=1000, build_time
         cb = _Progress(lay.n, tr.ng, lbg, ubg, progress)
         opts["iteration_callback"] = cb
     args = dict(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    if near and warm is None:
+        opts.update({"ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-6,
+                     "ipopt.bound_frac": 1e-6})
     if warm is not None:
         opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                      "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-4})

@@ -333,11 +333,19 @@ def _files(name, value):
     return [text(name, p) for p in parts]
 
 
+def _intervals(name, value):
+    """'auto' (the refined mesh) or an interval count >= 1."""
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return "auto"
+    return count(name, value)
+
+
 #: options that build the model (as ``--elements``, ``--stiffening``, ``--modes``)
 MODEL_OPTIONS = {"elements": count, "stiffening": stiffening, "modes": _modes}   # 0: none
 
 _PLAN = {"goal": angles, "start": angles, "duration": duration, "free_time": flag,
-         "torque_limit": _torque_limit, "intervals": count, "degree": count,
+         "torque_limit": _torque_limit, "intervals": _intervals, "degree": count,
+         "mesh_tolerance": positive,
          "no_verify": flag, "baseline": choice(("zv", "zvd", "zvdd", "ei")),
          "uncertainty": _uncertainty, "samples": count,
          "robust_measure": choice(("worst", "mean")), "residual_tolerance": positive}

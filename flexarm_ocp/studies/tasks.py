@@ -176,7 +176,8 @@ class _SimulateTask(Task):
 
 #: the plan task's options that are plan settings (the rest: ``duration`` resolved here,
 #: ``baseline`` a shaped move beside the plan)
-_PLAN_SETTINGS = ("goal", "start", "torque_limit", "intervals", "degree", "no_verify",
+_PLAN_SETTINGS = ("goal", "start", "torque_limit", "intervals", "mesh_tolerance", "degree",
+                  "no_verify",
                   "uncertainty", "samples", "robust_measure", "residual_tolerance")
 
 
@@ -225,7 +226,8 @@ class _PlanTask(Task):
     required = ("goal",)
 
     def cost(self, options):
-        return (float(options.get("intervals", 100)) * float(options.get("samples") or 1)
+        n = options.get("intervals", "auto")
+        return ((150.0 if n == "auto" else float(n)) * float(options.get("samples") or 1)
                 * (3.0 if options.get("free_time") else 1.0))
 
     def run(self, case, options, shared):
