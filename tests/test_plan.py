@@ -210,13 +210,14 @@ def test_minimum_time_is_not_longer_than_a_feasible_fixed_duration():
 @pytest.mark.slow
 def test_infeasible_duration_names_the_shortest_plan_found():
     """Lab rig at 1.05x the rigid bound is below its flexible minimum time (~1.09x with
-    stiffening): the failure names the free-time duration, which is longer than the request.
-    Without the deflection bound (with it, the lab rig's minimum time is 0.50 s = 1.8x)."""
+    stiffening): the failure names the shortest duration the continuation converged at,
+    longer than the request.  Without the deflection bound (with it, the lab rig's minimum
+    time is 0.50 s = 1.8x)."""
     model = fa.FlexibleArmModel("lab-rig", elements=2)
     T_r = rigid_minimum_time(model, np.pi / 2)
     p = plan(model, goal=np.pi / 2, duration=1.05 * T_r, intervals=50, verify=False,
              limits=fa.Limits(deflection=math.inf))
-    assert not p.success and "Infeasible" in p.status
+    assert not p.success and not p.converged
     assert 1.05 * T_r < p.shortest_found < 1.3 * T_r
     assert f"{p.shortest_found:.4g} s" in p.message
     assert p.summary()["shortest_found_s"] == pytest.approx(p.shortest_found)

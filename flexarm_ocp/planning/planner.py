@@ -28,9 +28,11 @@ from ..core.options import FreeTime, Grid, Limits, Solver
 from ..core.progress import reporter
 from ..core.validation import integer
 from ..model.validity import plan_bending_message, unstiffened_validity_messages
-from .collocation import Settings, Transcription
+from .collocation import Transcription
 from .conclusion import conclude
+from .continuation import SAFE_FACTOR, continue_down
 from .guess import flexible_guess, flexible_scales
+from .problem import flexible_bounds, flexible_settings
 from .refine import refine_mesh
 from .request import (
     DEFAULT_WEIGHTS,
@@ -54,14 +56,18 @@ from .settings import (
     translate_legacy_plan,
     verification_of,
 )
-from .solve import Bounds, solve
-from .systems import flexible_system, planning_model, resolved_modes, rigid_system, tip_deflection_rows
+from .solve import solve
+from .systems import flexible_system, planning_model, resolved_modes, rigid_system
 
 # rigid_minimum_time and rigid_baseline live in .rigid, DEFAULT_WEIGHTS in .request
 __all__ = ["plan", "rigid_minimum_time", "rigid_baseline", "DEFAULT_WEIGHTS"]
 
 
-# set while plan() calls itself (the free-time first step, the duration suggestion)
+#: IPOPT's limit for the first, direct solve of a fast move (below SAFE_FACTOR × the rigid
+#: bound): beyond it the continuation in the duration takes over
+FAST_FIRST_ITERATIONS = 300
+
+# set while plan() calls itself (the free-time first step, the continuation)
 _NESTED = contextvars.ContextVar("flexarm_plan_nested", default=False)
 
 
@@ -194,11 +200,8 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
             pre = _first_step(ctx, req, T_min)
             warm_start = pre
         rigid = _rigid_guess(model, stage, T_min)
-        out, pm, to_user, bounds = _solve_flexible(ctx, stage, rigid, T_min, warm_start)
-        mesh = None
-        if stage.mesh_tolerance is not None and out.success:
-            out, stage, mesh = refine_mesh(out, pm, stage, bounds, max_iter=max_iter,
-                                           progress=on_iteration, say=say)
+        out, pm, to_user, bounds, cont, mesh = _solve_stage(ctx, stage, rigid, T_min,
+                                                            warm_start, robust=spec is not None)
         robust_report = None
         if spec is not None and out.success:
             out, robust_report = robust_solve(model, pm, req, out, bounds, spec,
@@ -218,10 +221,10 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
             extra["message_suffix"] = extra.get("message_suffix", "") + "; " + mesh.line()
         if lifted:   # said in the result's message (one line), not as a warning
             extra["message_suffix"] = extra.get("message_suffix", "") + "; " + "; ".join(lifted)
-        if not draft.converged and not req.free_time and T_min is not None \
-                and "Infeasible" in draft.status and not _NESTED.get():
-            say("searching the shortest duration with free time")
-            extra.update(_suggest_duration(ctx, req, extra.get("message_suffix", "")))
+        if cont is not None:
+            extra["message_suffix"] = extra.get("message_suffix", "") + "; " + cont.line()
+            if cont.plan is None and cont.shortest is not None:
+                extra["shortest_found"] = cont.shortest
         result = conclude(draft, check, say, f"the plan converged in {draft.iterations} "
                           "iterations on the planning model", total_start=t_start, extra=extra,
                           robust=None if spec is None else instance_replays(robust_report, say))
@@ -335,6 +338,44 @@ def _rigid_guess(model, req, T_min):
                        "try a longer duration or more intervals")
 
 
+def _solve_stage(ctx, stage, rigid, T_min, warm_start, robust=False):
+    """The flexible solve of the (nominal) request: directly; by continuation in the duration
+    when a fixed duration does not converge (:mod:`.continuation`; the direct attempt of a
+    fast move capped at :data:`FAST_FIRST_ITERATIONS`); then, with ``intervals="auto"``, the
+    mesh refinement (:mod:`.refine`).
+
+    Returns
+    -------
+    out, pm, to_user, bounds
+        As :func:`_solve_flexible`.
+    cont : Continuation or None
+        The continuation, when it ran.
+    mesh : MeshReport or None
+        The refinement, when it ran.
+    """
+    say = ctx.say
+    fixed = not stage.free_time and T_min is not None and not _NESTED.get()
+    first = ctx
+    if fixed and warm_start is None and stage.duration < SAFE_FACTOR * T_min:
+        first = dataclasses.replace(ctx, max_iter=min(ctx.max_iter, FAST_FIRST_ITERATIONS))
+    out, pm, to_user, bounds = _solve_flexible(first, stage, rigid, T_min, warm_start)
+    cont = None
+    if not out.success and fixed and not robust:
+        say(f"the plan did not converge ({out.status}, {out.iterations} iterations)")
+        cont = continue_down(lambda T, w, it: _nested_plan(ctx, stage, duration=T,
+                                                           warm_start=w, max_iter=it),
+                             stage.duration, T_min, say)
+        if cont.plan is not None:   # the asked move, from the continuation's last plan
+            done = out.iterations
+            out, pm, to_user, bounds = _solve_flexible(ctx, stage, rigid, T_min, cont.plan)
+            out = dataclasses.replace(out, iterations=out.iterations + done)
+    mesh = None
+    if stage.mesh_tolerance is not None and out.success:
+        out, stage, mesh = refine_mesh(out, pm, stage, bounds, max_iter=ctx.max_iter,
+                                       progress=ctx.on_iteration, say=say)
+    return out, pm, to_user, bounds, cont, mesh
+
+
 def _solve_flexible(ctx, req, rigid, T_min, warm_start):
     """Transcribe and solve the flexible plan, from the rigid plan (or the warm start).
 
@@ -377,11 +418,11 @@ def _solve_flexible(ctx, req, rigid, T_min, warm_start):
     if warm_start is not None:
         T_w = _warm_duration(warm_start, req, T_guess, T_min)
         guess = flexible_guess(pm, rigid, req, T_w, warm_start, to_user)[0]
-    st = _flexible_settings(pm, req, rigid, T_guess, sc["tip_ref"])
+    st = flexible_settings(pm, req, rigid, T_guess, sc["tip_ref"])
     t_b = time.perf_counter()
     tr = Transcription(flexible_system(pm), scales, st)
     build = time.perf_counter() - t_b
-    bounds = _flexible_bounds(pm, req, eq_s, eq_g, T_guess, T_min)
+    bounds = flexible_bounds(pm, req, eq_s, eq_g, T_guess, T_min)
     warm = None
     if warm_start is not None and warm_start.solver_outcome is not None \
             and warm_start.solver_outcome.transcription.layout.n == tr.layout.n:
@@ -406,59 +447,10 @@ def _warm_duration(warm_start, req, T_guess, T_min):
     return T_w
 
 
-def _flexible_settings(pm, req, rigid, T_guess, tip_ref):
-    """Grid and objective of the flexible plan, normalised by the rigid plan's torque size so
-    that the objective is of order one."""
-    w = req.weights
-    tau_ref = np.maximum(np.max(np.abs(rigid.sol["X"][:, 2 * pm.n_joints:]), axis=0),
-                         1e-3 * np.where(np.isfinite(req.torque_limit), req.torque_limit, 1.0))
-    rows, scale, bound = tip_deflection_rows(pm, req.deflection_limit)
-    return Settings(intervals=req.intervals, degree=req.degree, scheme=req.scheme,
-                    torque_state=True, free_time=req.free_time, w_time=w["time"],
-                    w_effort=w["effort"], w_rate=w["rate"], w_tip=w["tip"],
-                    w_elastic=w["elastic"], elastic=pm.elastic_indices, T_ref=T_guess,
-                    tau_ref=tau_ref, tip_ref=max(tip_ref, 1e-9), deflection_rows=rows,
-                    deflection_scale=scale, deflection_bound=bound)
-
-
-
-def _flexible_bounds(pm, req, eq_s, eq_g, T, T_min):
-    """Start state, fixed end entries, state, input and duration bounds, and the terminally
-    constrained modes of the flexible plan (the formulation of the module docstring)."""
-    nq, n = pm.nq, pm.n_joints
-    lim = req.torque_limit
-    h = T / req.intervals
-    constrained = []
-    end = {}
-    j = pm.joint_indices
-    for i in range(n):
-        end[j[i]] = req.goal[i]
-        end[nq + j[i]] = 0.0
-        end[2 * nq + i] = eq_g.tau[i]
-    for sl, lm in zip(pm.elastic_slices, pm.links):
-        # unit loaded modal mass, so diag(K) holds ω_k² (reduction.clamped_link_modes)
-        omega = np.sqrt(np.maximum(np.diag(lm.K), 0.0))
-        idx = np.arange(nq)[sl]
-        for k, (col, om) in enumerate(zip(idx, omega)):
-            if k == 0 or om * h <= np.pi:
-                end[col] = eq_g.q[col]
-                end[nq + col] = 0.0
-                constrained.append(int(col))
-    inf = np.full(nq, np.inf)
-    qlo, qhi = -inf.copy(), inf.copy()
-    qlo[j], qhi[j] = req.angle_lower, req.angle_upper
-    T_bounds = (0.05 * T, 20 * T) if req.free_time else (req.duration, req.duration)
-    if req.free_time and T_min is not None:
-        T_bounds = (0.5 * T_min, 20 * T)
-    return Bounds(start=np.concatenate([eq_s.q, np.zeros(nq), eq_s.tau]), end=end,
-                  lo=np.concatenate([qlo, -inf, -lim]), hi=np.concatenate([qhi, inf, lim]),
-                  u_lo=-req.torque_rate_limit, u_hi=req.torque_rate_limit, T=T_bounds,
-                  constrained=constrained)
-
-
-def _nested_plan(ctx, req, **changes):
+def _nested_plan(ctx, req, warm_start=None, max_iter=None, **changes):
     """plan() of the same move, limits, grid and weights (no verification, no baseline, no
-    duration suggestion inside), with ``changes`` (``duration=``); None when it raises."""
+    continuation inside), with ``changes`` (``duration=``), from ``warm_start`` and with
+    IPOPT's limit ``max_iter`` (default the plan's); None when it raises."""
     limits = Limits(torque=req.torque_limit, torque_rate=req.torque_rate_limit,
                     angles=np.column_stack([req.angle_lower, req.angle_upper]),
                     deflection=req.deflection_limit)
@@ -468,29 +460,10 @@ def _nested_plan(ctx, req, **changes):
     try:
         return plan(ctx.model, req.goal, start=req.start, limits=limits, grid=grid,
                     weights={k: v for k, v in ctx.weights.items() if k != "robust"},
-                    verify=False, solver=Solver(max_iter=ctx.max_iter, progress=ctx.forward),
+                    verify=False, solver=Solver(max_iter=max_iter or ctx.max_iter,
+                                                progress=ctx.forward, warm_start=warm_start),
                     **changes)
     except FlexarmError:
         return None
     finally:
         _NESTED.reset(token)
-
-
-def _suggest_duration(ctx, req, suffix):
-    """After an infeasible fixed-duration solve, plan the same move with free time and name
-    its duration in the message (a local optimum: shorter plans may exist, none was found).
-
-    Returns
-    -------
-    dict
-        ``shortest_found`` and the ``message_suffix`` (``suffix`` extended), or empty.
-    """
-    t0 = time.perf_counter()
-    free = _nested_plan(ctx, req, duration=FreeTime())
-    if free is None or not free.success or free.duration <= req.duration:
-        return {}
-    return {"shortest_found": free.duration,
-            "message_suffix": suffix + (
-                f"; with free time the shortest plan found on this grid takes "
-                f"{free.duration:.4g} s (found in {time.perf_counter() - t0:.1f} s; "
-                "a local optimum, so a slightly shorter plan may exist)")}

@@ -104,8 +104,8 @@ class PlanResult:
     rigid_min_time : float or None
         Minimum time of the rigid arm for the same torque limits (a bound, s).
     shortest_found : float or None
-        After a fixed-duration solve reported infeasible: the duration of the free-time plan of
-        the same move on the same grid (s; a local optimum), else None.
+        After a fixed duration that did not converge: the shortest duration the continuation
+        converged at (s; :mod:`.continuation`), else None.
     residual_vibration, rigid_residual_vibration : float or None
         Peak |tip deflection − static| over [T, T + hold] when the plan, and the rigid arm's
         plan, are replayed on the verification model (m): by default the geometrically exact
