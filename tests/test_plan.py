@@ -13,7 +13,8 @@ from flexarm_ocp.planning import PlanInputError, plan, rigid_minimum_time
 @pytest.mark.parametrize("elements", [1, 2, 4, 8])
 def test_seed_arm_plan_converges_for_every_element_count(elements):
     model = fa.FlexibleArmModel("paper", elements=elements)
-    p = plan(model, goal=np.pi / 2, duration=1.0, intervals=50, verify=False)
+    p = plan(model, goal=np.pi / 2, duration=1.0, verify=False,
+             grid=fa.Grid(intervals=50, elements=None))   # this count, not a converged one
     assert p.success, p.message
     assert p.iterations < 50
     # rest-to-rest: the plan starts and ends at the static equilibria of its planning model
@@ -288,8 +289,13 @@ def test_warm_start_across_planning_mode_counts():
                 warm_start=one)
     assert one.planning_model.nq != warm.planning_model.nq and warm.success
     assert warm.objective == pytest.approx(cold.objective, rel=1e-6)
+    # a model with fewer elements plans on the warm start's (the counts are a minimum);
+    # one with more cannot start from it
+    coarse = plan(fa.FlexibleArmModel("paper", elements=2), goal=np.pi / 2, duration=1.0,
+                  intervals=40, verify=False, warm_start=one)
+    assert coarse.success and coarse.model is one.model
     with pytest.raises(PlanInputError) as info:
-        plan(fa.FlexibleArmModel("paper", elements=2), goal=np.pi / 2, duration=1.0,
+        plan(fa.FlexibleArmModel("paper", elements=8), goal=np.pi / 2, duration=1.0,
              intervals=40, verify=False, warm_start=one)
     assert "same coordinates" in str(info.value)
 

@@ -136,8 +136,8 @@ def test_plan_csv_feeds_torque_csv(tmp_path, capsys, monkeypatch):
     """`flexarm plan` writes t, theta1, …, tau1, tip…: its torques replayed open loop drive the
     simulation through the plan (tau1 is the 8th column of the file)."""
     monkeypatch.chdir(tmp_path)
-    assert main(["plan", "lab-rig", "--elements", "1", "--goal", "0.3", "--duration", "1",
-                 "--intervals", "10", "--no-verify", "--quiet"]) == 0
+    assert main(["plan", "lab-rig", "--elements", "1", "--fixed-elements", "--goal", "0.3",
+                 "--duration", "1", "--intervals", "10", "--no-verify", "--quiet"]) == 0
     plan = np.genfromtxt("plan.csv", delimiter=",", names=True)
     assert plan.dtype.names.index("tau1") == 7
     assert main(["simulate", "lab-rig", "--elements", "1", "--torque-csv", "plan.csv",

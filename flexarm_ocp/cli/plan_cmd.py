@@ -50,6 +50,10 @@ def add_parser(sub, arm_argument):
                    help="collocation intervals: 'auto' (default) refines the mesh until each "
                         "interval's estimated error is within --mesh-tolerance; N: N equal "
                         "intervals")
+    p.add_argument("--fixed-elements", action="store_true",
+                   help="plan on exactly the arm's (or --elements) element counts; by default "
+                        "they are the minimum, doubled per link until the clamped frequencies "
+                        "inside the move's bandwidth converge to 1e-3")
     p.add_argument("--mesh-tolerance", type=positive_float("--mesh-tolerance"), metavar="M",
                    help="with --intervals auto: bound on each interval's estimated local "
                         "error as a tip length, in m (default 1e-3 of the arm's reach)")
@@ -162,7 +166,7 @@ def run(args) -> int:
     settings = {"goal": args.goal, "start": args.start, "free_time": args.free_time,
                 "duration": None if args.free_time else (args.duration or 1.0),
                 "torque_limit": args.torque_limit, "intervals": args.intervals,
-                "mesh_tolerance": args.mesh_tolerance,
+                "mesh_tolerance": args.mesh_tolerance, "fixed_elements": args.fixed_elements,
                 "deflection_limit": args.deflection_limit,
                 "degree": args.degree, "no_verify": args.no_verify,
                 "uncertainty": args.robust, "samples": args.samples,

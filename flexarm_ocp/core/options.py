@@ -144,6 +144,12 @@ class Grid:
         With ``intervals="auto"``: the bound on each interval's estimated local error, as a
         tip length (m); default 1e-3 of the arm's reach (the vibration such errors leave
         measured at 0.03–0.09 of the largest, docs/validation.md §V44).
+    elements : "auto" or None, optional
+        "auto" (default): the model's element counts are the minimum, doubled per link until
+        the clamped frequencies inside the move's bandwidth (10 cycles per duration) change by
+        less than 1e-3 between n and 2n elements; the plan is then solved on (and its result's
+        ``model`` is) the same arm with those counts.  None: the model as given.  Robust plans
+        and modally reduced models keep the model's.
     """
 
     intervals: object = "auto"
@@ -151,6 +157,7 @@ class Grid:
     scheme: str = "radau"
     planning_modes: object = "auto"
     tolerance: float | None = None
+    elements: object = "auto"
 
 
 

@@ -31,6 +31,7 @@ from ..model.validity import plan_bending_message, unstiffened_validity_messages
 from .collocation import Transcription
 from .conclusion import conclude
 from .continuation import SAFE_FACTOR, continue_down
+from .elements import planning_elements
 from .guess import flexible_guess, flexible_scales
 from .problem import flexible_bounds, flexible_settings
 from .refine import refine_mesh
@@ -177,15 +178,18 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
         req = validate(model, goal, start=start, duration=duration.guess if free else duration,
                        free_time=free, limits=limits, grid=grid, weights=weights,
                        replay_hold=check.hold)
-        ctx = _Context(model, grid.planning_modes, max_iter, on_iteration, say,
-                       report.forward, weights)
-        _check_warm_start(model, warm_start)
         check_holding_torques(model, req)
         req, lifted = check_static_deflection(model, req, explicit=limits.deflection is not None)
         check_grid_size(req, _planned_coordinates(model, grid.planning_modes, req),
                         model.n_joints)
         T_min = _minimum_time(model, req)   # with torque limits, the first duration bound
         check_duration_range(model, req)
+        model, chosen = planning_elements(model, None if spec is not None else grid.elements,
+                                          req, T_min, req.intervals, warm_start, say)
+        lifted = lifted + chosen
+        ctx = _Context(model, grid.planning_modes, max_iter, on_iteration, say,
+                       report.forward, weights)
+        _check_warm_start(model, warm_start)
         # a robust minimum-time plan starts from the nominal plan at the duration given
         stage = req
         if spec is not None and req.free_time:

@@ -161,6 +161,10 @@ def validate(model, goal, *, start=None, duration=None, free_time=False, limits=
     intervals = AUTO_FIRST_INTERVALS if auto else integer(grid.intervals, "intervals", 2, 5000,
                                                           error=PlanInputError)
     tolerance = _mesh_tolerance(model, grid.tolerance) if auto else None
+    if grid.elements is not None and not (isinstance(grid.elements, str)
+                                          and grid.elements == "auto"):
+        raise PlanInputError(f"elements = {grid.elements!r} is not allowed: 'auto' (converged "
+                             "element counts, at least the model's) or None (the model's)")
     if grid.tolerance is not None and not auto:
         raise PlanInputError("a mesh tolerance needs intervals='auto' (a fixed grid is not "
                              "refined)")

@@ -388,8 +388,7 @@ class PlanResult:
             ``verified``, iterations, times, the grid, duration, peak torque, verification
             figures (None where not computed or not finite), message and notes.
         """
-        def f(v):
-            return None if v is None or not np.isfinite(v) else float(v)
+        def f(v): return None if v is None or not np.isfinite(v) else float(v)   # noqa: E704
         return {"status": self.outcome, "kind": self.kind, "success": self.success,
                 "solver_status": self.status, "converged": self.converged,
                 "verified": self.verified,
@@ -399,6 +398,7 @@ class PlanResult:
                 "iterations": self.iterations, "build_time_s": f(self.build_time),
                 "solve_time_s": f(self.solve_time), "duration_s": f(self.duration),
                 "intervals": None if self.solver_outcome is None else self.request.intervals,
+                "elements": None if self.model is None else list(self.model.arm.n_elements),
                 "mesh_error_m": None if self.mesh is None else f(self.mesh.errors[-1]),
                 "max_torque_nm": f(np.max(np.abs(self.tau))),
                 "residual_vibration_m": f(self.residual_vibration),

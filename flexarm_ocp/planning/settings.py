@@ -32,6 +32,8 @@ PLAN_SETTINGS = {
     "mesh_tolerance": "with intervals 'auto': bound on each interval's local error at the tip "
                       "(m)",
     "degree": "collocation points per interval",
+    "fixed_elements": "plan on exactly the model's element counts (default: raised until the "
+                      "in-band clamped frequencies converge)",
     "planning_modes": "elastic modes kept in the planning model",
     "no_verify": "skip the replay and the rigid baseline",
     "uncertainty": "robust plan: {parameter path: (low, high)}",
@@ -78,6 +80,7 @@ def plan_keywords(settings, *, progress=None):
     duration = s.get("duration")
     grid = Grid(**{k: s[k] for k in ("intervals", "degree") if k in s},
                 **({"tolerance": s["mesh_tolerance"]} if "mesh_tolerance" in s else {}),
+                **({"elements": None} if s.get("fixed_elements") else {}),
                 **({"planning_modes": s["planning_modes"]} if "planning_modes" in s else {}))
     limits = Limits(torque=s.get("torque_limit"), torque_rate=s.get("torque_rate_limit"),
                     angles=s.get("angle_limits"), deflection=s.get("deflection_limit"))

@@ -345,7 +345,7 @@ MODEL_OPTIONS = {"elements": count, "stiffening": stiffening, "modes": _modes}  
 
 _PLAN = {"goal": angles, "start": angles, "duration": duration, "free_time": flag,
          "torque_limit": _torque_limit, "intervals": _intervals, "degree": count,
-         "mesh_tolerance": positive,
+         "mesh_tolerance": positive, "fixed_elements": flag,
          "no_verify": flag, "baseline": choice(("zv", "zvd", "zvdd", "ei")),
          "uncertainty": _uncertainty, "samples": count,
          "robust_measure": choice(("worst", "mean")), "residual_tolerance": positive}

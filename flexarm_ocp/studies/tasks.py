@@ -177,7 +177,7 @@ class _SimulateTask(Task):
 #: the plan task's options that are plan settings (the rest: ``duration`` resolved here,
 #: ``baseline`` a shaped move beside the plan)
 _PLAN_SETTINGS = ("goal", "start", "torque_limit", "intervals", "mesh_tolerance", "degree",
-                  "no_verify",
+                  "fixed_elements", "no_verify",
                   "uncertainty", "samples", "robust_measure", "residual_tolerance")
 
 
