@@ -266,8 +266,8 @@ def test_cli_infeasible_plan_fails_on_stderr_and_in_json(tmp_path, capsys):
     T = 1.05 * fa.rigid_minimum_time(fa.FlexibleArmModel("lab-rig", elements=2), np.pi / 2)
     argv = ["plan", "lab-rig", "--elements", "2", "--intervals", "50", "--goal", "90deg",
             "--duration", f"{T:.6f}", "--no-verify"]
-    judge(argv + ["--quiet"], tmp_path, capsys, code=1, says=("planning failed", "Infeasible",
-                                                              "with free time"))
+    judge(argv + ["--quiet"], tmp_path, capsys, code=1, says=("planning failed", "infeasible",
+                                                              "shortest duration that converged"))
     out, _ = judge(argv + ["--json"], tmp_path, capsys, code=1, says=("planning failed",))
     obj = json.loads(out)
     assert obj["status"] == "solver_failed" and "planning failed" in obj["message"]

@@ -13,10 +13,12 @@ solve's — or the shortest converged duration is named: a move the planner can 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ["Continuation", "continue_down", "CONTINUATION_SOLVES", "CONTINUATION_ITERATIONS",
-           "SAFE_FACTOR"]
+import numpy as np
+
+__all__ = ["Continuation", "continue_down", "unreached_message", "CONTINUATION_SOLVES",
+           "CONTINUATION_ITERATIONS", "SAFE_FACTOR"]
 
 #: the continuation's first duration, in rigid-arm minimum times
 SAFE_FACTOR = 2.0
@@ -55,6 +57,32 @@ class Continuation:
     durations: tuple
     converged: tuple
     seconds: float
+
+    def fields(self, draft, req, suffix):
+        """The plan's message and fields after this continuation.
+
+        Parameters
+        ----------
+        draft : PlanResult
+            The plan as solved (the asked move reached, or the failed direct solve).
+        req : Request
+            The request.
+        suffix : str
+            The message suffix so far.
+
+        Returns
+        -------
+        draft : PlanResult
+            With the failure's message rewritten when the move was not reached.
+        fields : dict
+            ``message_suffix`` (with :meth:`line`) and, when not reached, ``shortest_found``.
+        """
+        fields = {"message_suffix": suffix + "; " + self.line()}
+        if self.plan is None:
+            draft = replace(draft, message=unreached_message(draft, req))
+            if self.shortest is not None:
+                fields["shortest_found"] = self.shortest
+        return draft, fields
 
     def line(self):
         """One line for a plan's message."""
@@ -125,3 +153,34 @@ def continue_down(attempt, target, T_min, say=None):
         if T_bad is not None and T_ok - T_bad < BISECTION_TOLERANCE * T_ok:
             break
     return Continuation(None, T_ok, tuple(durations), tuple(ok), time.perf_counter() - t0)
+
+
+def unreached_message(draft, req):
+    """The message of a fixed-duration plan that neither the direct solve nor the
+    continuation reached (the continuation's own line follows it).
+
+    Parameters
+    ----------
+    draft : PlanResult
+        The failed direct solve.
+    req : Request
+        The request (its duration and deflection bound).
+
+    Returns
+    -------
+    str
+    """
+    text = (f"planning failed: the move of {req.duration:.4g} s did not converge "
+            f"(IPOPT: {draft.status} after {draft.iterations} iterations), nor by continuation "
+            "from a longer move: it is probably infeasible for the limits")
+    if draft.rigid_min_time:
+        text += (f" (the rigid-arm minimum time is {draft.rigid_min_time:.4g} s; free time, "
+                 "--free-time, finds the flexible arm's minimum)")
+    lim = req.deflection_limit
+    if lim is not None and np.any(np.isfinite(lim)):
+        text += (" (the links' tip deflection is bounded, by default at 10 % of each link's "
+                 "length where the model's small-slope kinematics holds, and the bound rather "
+                 "than the torque can set the shortest move: limits=Limits(deflection=...); "
+                 "CLI --deflection-limit)")
+    return text
+

@@ -119,23 +119,25 @@ def _choose(model, elements, req, T_min, intervals, warm_start):
     """:func:`planning_elements`'s model and its note ("" when unchanged)."""
     if elements is None or model.modes is not None:
         return model, ""
-    if warm_start is not None and getattr(warm_start, "model", None) is not None:
-        w = warm_start.model
-        if w.arm.n_elements == model.arm.n_elements or len(w.arm.links) != len(model.arm.links) \
-                or any(a < b for a, b in zip(w.arm.n_elements, model.arm.n_elements)):
-            return model, ""   # the same counts, or not a refinement of this model's
-        return w, (f"elements {list(model.arm.n_elements)} → {list(w.arm.n_elements)} per "
-                   "link, the warm start's")
     T = req.duration if req.duration is not None else (1.5 * T_min if T_min else None)
     if T is None:
         return model, ""
     counts, worst = converged_elements(model.arm, T, T / intervals)
+    w = getattr(warm_start, "model", None)
+    why = (f"the clamped frequencies below {BANDWIDTH_CYCLES:g} cycles per move converged to "
+           f"{max(worst):.1e}")
+    if w is not None and len(w.arm.links) == len(counts) \
+            and all(a >= max(b, c) for a, b, c in zip(w.arm.n_elements, counts,
+                                                     model.arm.n_elements)):
+        counts, why = list(w.arm.n_elements), "the warm start's, at least the converged ones"
     if tuple(counts) == tuple(model.arm.n_elements):
         return model, ""
-    kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
-    with warnings.catch_warnings():   # the user's model has said it already
-        warnings.simplefilter("ignore")
-        chosen = type(model)(model.arm.with_elements(counts), geometric_stiffening=kind)
-    return chosen, (f"elements {list(model.arm.n_elements)} → {counts} per link (the clamped "
-                    f"frequencies below {BANDWIDTH_CYCLES:g} cycles per move converged to "
-                    f"{max(worst):.1e})")
+    arm = model.arm.with_elements(counts)
+    if w is not None and w.arm == arm and w.stiffening == model.stiffening:
+        chosen = w          # the warm start's model itself (its compiled functions kept)
+    else:
+        kind = {"off": False, "second-order": True, "exact": "exact"}[model.stiffening]
+        with warnings.catch_warnings():   # the user's model has said it already
+            warnings.simplefilter("ignore")
+            chosen = type(model)(arm, geometric_stiffening=kind)
+    return chosen, f"elements {list(model.arm.n_elements)} → {counts} per link ({why})"

@@ -226,9 +226,8 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
         if lifted:   # said in the result's message (one line), not as a warning
             extra["message_suffix"] = extra.get("message_suffix", "") + "; " + "; ".join(lifted)
         if cont is not None:
-            extra["message_suffix"] = extra.get("message_suffix", "") + "; " + cont.line()
-            if cont.plan is None and cont.shortest is not None:
-                extra["shortest_found"] = cont.shortest
+            draft, more = cont.fields(draft, req, extra.get("message_suffix", ""))
+            extra.update(more)
         result = conclude(draft, check, say, f"the plan converged in {draft.iterations} "
                           "iterations on the planning model", total_start=t_start, extra=extra,
                           robust=None if spec is None else instance_replays(robust_report, say))
