@@ -136,5 +136,8 @@ def test_exact_reference_refutes_a_fast_move_the_floating_frame_replay_confirms(
     assert 4e-3 < p.residual_vibration < 5e-3
     assert p.reference_convergence["converged"]
     assert 0.06 < p.rigid_residual_vibration < 0.08
-    fine, _ = fine_model(model)
+    # the plan's model: the converged element counts (8 from the preset's 4 at this
+    # duration), and the floating-frame replay on twice them
+    assert p.model.arm.n_elements == (8,)
+    fine, _ = fine_model(p.model)
     assert p.floating_frame_model.arm == fine.arm
