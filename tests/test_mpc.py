@@ -91,9 +91,12 @@ def test_torque_rate_and_deflection_constraints_hold(lab2):
     peak_free = np.abs(Xf @ c).max()
     lim, rate, bound = 0.03, 2.0, 0.5 * peak_free
     assert np.abs(Uf).max() > 1.5 * lim          # the constraints will be active
-    ctrl = mpc(lab2, eq, torque_limit=lim, torque_rate_limit=rate, deflection_limit=bound)
+    # a budget no loaded machine overruns: this test is about the constraints (a step past its
+    # deadline applies the fallback, which need not keep the rate limit: test_mpc_realtime.py)
+    ctrl = mpc(lab2, eq, torque_limit=lim, torque_rate_limit=rate, deflection_limit=bound,
+               solver=fa.MPCSolver(deadline=1.0))
     X, U = _linear_loop(ctrl, lab2, eq, x0, 400)
-    assert ctrl.failures == 0
+    assert ctrl.failures == 0 and ctrl.timing()["fallbacks"] == 0
     assert np.abs(U).max() <= lim * (1 + 1e-9)
     assert np.abs(U).max() >= lim * (1 - 1e-9)   # active
     du = np.abs(np.diff(np.vstack([eq.tau, U]), axis=0)) / T
