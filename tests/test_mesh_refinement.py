@@ -92,7 +92,7 @@ def test_refinement_meets_the_tolerance_and_the_plan_holds_better(seed4, refined
                       p.request.goal, p.angles_at).residual_vibration
     r_fixed, r_auto = own(fixed), own(refined)
     assert r_auto < 0.5 * r_fixed
-    assert r_auto < 0.2 * m.errors[-1]   # the measured 0.03–0.09 of the largest error (§V44)
+    assert r_auto < 0.2 * m.errors[-1]   # the measured 0.035–0.11 of the largest error (§V44)
 
 
 def test_a_fixed_grid_is_not_refined(fixed50):

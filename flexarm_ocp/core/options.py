@@ -143,7 +143,7 @@ class Grid:
     tolerance : float, optional
         With ``intervals="auto"``: the bound on each interval's estimated local error, as a
         tip length (m); default 1e-3 of the arm's reach (the vibration such errors leave
-        measured at 0.03–0.09 of the largest, docs/validation.md §V44).
+        measured at 0.035–0.11 of the largest, docs/validation.md §V44).
     elements : "auto" or None, optional
         "auto" (default): the model's element counts are the minimum, doubled per link until
         the clamped frequencies inside the move's bandwidth (10 cycles per duration) change by

@@ -36,7 +36,7 @@ MAX_NLP_VARIABLES = 250_000
 #: ``Grid(intervals="auto")``: the first mesh (equal intervals), refined from there
 AUTO_FIRST_INTERVALS = 100
 #: the refinement's default bound on each interval's local error as a tip length, per m of
-#: reach; the vibration these errors leave is 0.03–0.09 of the largest (docs/validation.md
+#: reach; the vibration these errors leave is 0.035–0.11 of the largest (docs/validation.md
 #: §V44), i.e. at or below the 1e-4 R under which the verification counts a plan as still
 AUTO_TOLERANCE = 1e-3
 #: most refinement rounds (each one a warm-started solve on the split mesh)
