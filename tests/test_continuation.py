@@ -66,3 +66,26 @@ def test_a_fast_request_ends_with_a_duration_that_converges():
     named = fa.plan(m, np.pi / 2, duration=p.shortest_found, grid=fa.Grid(intervals=50),
                     verify=False)
     assert named.converged
+
+
+def test_a_move_the_direct_solve_misses_is_reached_by_continuation(monkeypatch):
+    """The direct attempt of a fast move is cut to 5 iterations, so it fails; the
+    continuation from 2 T_min reaches the asked duration and the plan is that move, the
+    same optimum as the direct solve with its full budget."""
+    import flexarm_ocp.planning.planner as planner
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = fa.FlexibleArmModel(fa.load_arm("lab-rig", elements=2))
+    T = 1.3 * fa.rigid_minimum_time(m, np.pi / 2)
+    kw = dict(duration=T, grid=fa.Grid(intervals=50, elements=None), verify=False,
+              limits=fa.Limits(deflection=np.inf))
+    direct = fa.plan(m, np.pi / 2, **kw)
+    assert direct.success and direct.iterations > 5, direct.message
+    monkeypatch.setattr(planner, "FAST_FIRST_ITERATIONS", 5)
+    stages = []
+    p = fa.plan(m, np.pi / 2, solver=fa.Solver(progress=lambda e: stages.append(
+        getattr(e, "message", "") or "")), **kw)
+    assert any("continuation" in s for s in stages)
+    assert p.success and p.duration == pytest.approx(T), p.message
+    assert "reached by continuation" in p.message
+    assert p.objective == pytest.approx(direct.objective, rel=1e-5)

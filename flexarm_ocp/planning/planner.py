@@ -457,8 +457,9 @@ def _nested_plan(ctx, req, warm_start=None, max_iter=None, **changes):
     limits = Limits(torque=req.torque_limit, torque_rate=req.torque_rate_limit,
                     angles=np.column_stack([req.angle_lower, req.angle_upper]),
                     deflection=req.deflection_limit)
+    # on ctx.model as it is (its element counts already chosen), on the first mesh
     grid = Grid(intervals=req.intervals, degree=req.degree, scheme=req.scheme,
-                planning_modes=ctx.planning_modes)
+                planning_modes=ctx.planning_modes, elements=None)
     token = _NESTED.set(True)
     try:
         return plan(ctx.model, req.goal, start=req.start, limits=limits, grid=grid,
