@@ -94,10 +94,16 @@ def plan(model, goal, *, start=None, duration=None, limits=None, grid=None, weig
         ``torque`` (N m; default the arm file's ``torque_limit``), ``torque_rate`` (N m/s)
         and ``angles`` (one (lower, upper) row per joint, rad) along the whole motion.
     grid : Grid, optional
-        Collocation grid: ``intervals`` N (default 100) of ``degree`` points (3), ``scheme``
-        "radau" or "legendre", and ``planning_modes`` ("auto": the elastic modes the grid
-        resolves, "all", or a count per link; see
-        :func:`flexarm_ocp.planning.systems.planning_model`).
+        Discretisation: ``intervals`` ("auto", the default: 100 equal intervals refined where
+        the estimated local error exceeds ``tolerance``, docs/formulation.md §F8; or N equal
+        intervals) of ``degree`` points (3), ``scheme`` "radau" or "legendre",
+        ``planning_modes`` ("auto": the elastic modes the first mesh resolves, "all", or a
+        count per link; see :func:`flexarm_ocp.planning.systems.planning_model`) and
+        ``elements`` ("auto": the model's counts raised until the in-band clamped
+        frequencies converge, the result's ``model``; None: the model as given).  A fixed
+        duration that does not converge is approached by continuation from a longer move
+        (:mod:`.continuation`); if the asked one is not reached the result names the
+        shortest duration that converged (``shortest_found``).
     weights : dict, optional
         Objective weights, keys ``time`` (free time only), ``effort`` (∫(τ/τ_max)² dt/T),
         ``rate`` (∫(τ̇ T/τ_max)² dt/T), ``tip`` (∫(w_tip/w_ref)² dt/T), ``elastic`` (a
