@@ -5,7 +5,7 @@ A :class:`~flexarm_ocp.planning.result.PlanResult` leaves the solve unverified
 replays it on the verification models (docs/validation.md §V25, §V42: by default the
 geometrically exact model, its element count checked for convergence, and the floating-frame
 model on twice the elements as a secondary figure), adds the rigid baseline, a robust plan's
-instance replays and the duration suggestion, and returns the one immutable result the user
+instance replays and the continuation's duration, and returns the one immutable result the user
 gets.
 """
 from __future__ import annotations
