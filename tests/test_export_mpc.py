@@ -60,6 +60,65 @@ def test_c_mpc_with_torque_and_deflection_limits_active_passes_its_check(lab, tm
     assert np.sum(np.abs(u) >= LIMIT * (1 - 1e-12)) >= 5
 
 
+_SCATTER = """#include <stdio.h>
+#include "r.h"
+int main(void)
+{
+  int n, i, k;
+  double x[r_NX], u[r_NU];
+  r_state s;
+  r_init(&s);
+  if (scanf("%d", &n) != 1) return 1;
+  for (k = 0; k < n; ++k) {
+    for (i = 0; i < r_NX; ++i)
+      if (scanf("%lf", &x[i]) != 1) return 1;
+    r_step(&s, 0.002 * k, x, u);
+    for (i = 0; i < r_NU; ++i) printf("%.17g\\n", u[i]);
+  }
+  printf("%ld\\n", s.failures);
+  return 0;
+}
+"""
+
+
+@needs_cc
+@pytest.mark.slow
+def test_generated_solver_equals_daqp_on_scattered_states(lab, tmp_path):
+    # states far apart, one after another: the hot start meets a different active set at
+    # every sample (torque limit and deflection bound both in play), so the working-set
+    # updates (rows added and dropped, coordinates fixed and freed) are exercised far beyond
+    # a closed loop's; the QP is strictly convex, so C and DAQP must agree to rounding
+    import dataclasses
+    import subprocess
+
+    from flexarm_ocp.control.mpc import MPCController
+    ctrl = fa.mpc(lab, limits=fa.Limits(torque=LIMIT, deflection=1e-3), horizon=30)
+    res = fa.export_c(ctrl, tmp_path / "r", name="r", model=lab)
+    twin = MPCController(dataclasses.replace(ctrl.problem, solver="daqp", warm_start=True,
+                                             deadline=float("inf")))
+    rng = np.random.default_rng(7)
+    n = 300
+    x_eq = np.asarray(ctrl.linear_qp()["x_eq"])
+    scale = np.exp(rng.uniform(np.log(0.01), np.log(3.0), size=(n, 1)))   # small to large
+    X = x_eq + scale * rng.normal(size=(n, lab.nx)) * np.where(np.arange(lab.nx) < lab.nq,
+                                                               2e-4, 5e-3)
+    X[:, lab.joint_indices] += scale * rng.uniform(-0.01, 0.01, size=(n, 1))
+    (res.directory / "scatter.c").write_text(_SCATTER)
+    exe = tmp_path / "scatter"
+    cc = shutil.which("gcc") or shutil.which("cc")
+    subprocess.run([cc, "-std=c99", "-O2", "-Wall", "-Werror", "-o", str(exe), "scatter.c",
+                    "r.c", "r_model.c", "r_casadi.c", "-lm"], cwd=res.directory, check=True)
+    text = "%d\n" % n + "\n".join(" ".join(repr(float(v)) for v in x) for x in X)
+    out = subprocess.run([str(exe)], input=text, capture_output=True, text=True,
+                         check=True).stdout.split()
+    tau_c, failures = np.array(out[:-1], dtype=float), int(out[-1])
+    tau_py = np.array([np.asarray(twin(0.002 * k, x)).ravel()[0] for k, x in enumerate(X)])
+    assert failures == 0 and twin.timing()["fallbacks"] == 0
+    assert np.abs(tau_c - tau_py).max() < 1e-8, np.abs(tau_c - tau_py).max()
+    limited = np.abs(tau_py) >= LIMIT * (1 - 1e-9)
+    assert 0.1 * n < limited.sum() < 0.9 * n, limited.sum()     # both limited and free
+
+
 def test_export_refuses_nmpc_and_tracking_mpc(lab, tmp_path):
     nmpc = fa.mpc(lab, kind="nmpc", horizon=10, torque_limit=LIMIT)
     with pytest.raises(fa.FlexarmError, match=r"kind='nmpc'.*relinearizes.*kind='linear'"):

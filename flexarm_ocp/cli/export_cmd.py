@@ -22,7 +22,7 @@ KINDS = {"lqr": "sampled LQR state feedback (no torque-rate weight)",
          "incremental": "torque-rate-weighted sampled LQR (incremental law)",
          "lqg": "sampled LQG: Kalman filter on encoders and root strain + LQR",
          "tracker": "plan tracker: plan feedforward + LQR feedback (needs --plan)",
-         "mpc": "linear MPC regulator: condensed QP solved by generated qrqp",
+         "mpc": "linear MPC regulator: condensed QP solved by a generated dual active-set solver",
          "plan": "a plan's torque/angle table with its interpolation (needs --plan)",
          "model": "the model's fixed-step integrator step alone"}
 

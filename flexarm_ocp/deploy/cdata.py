@@ -45,3 +45,26 @@ def c_array(name, values, per_line=4):
     lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
     body = ",\n  ".join(lines)
     return f"static const double {name}[{flat.size}] = {{\n  {body}\n}};\n"
+
+
+def c_int_array(name, values, per_line=16):
+    """``static const int name[n] = {...};`` of integer values (a one-entry 0 when empty).
+
+    Parameters
+    ----------
+    name : str
+        C identifier.
+    values : array_like of int
+        The integers (flattened).
+    per_line : int, optional
+        Values per source line.
+
+    Returns
+    -------
+    str
+    """
+    flat = [int(v) for v in np.asarray(values).ravel()] or [0]
+    lines = [", ".join(str(v) for v in flat[i:i + per_line])
+             for i in range(0, len(flat), per_line)]
+    body = ",\n  ".join(lines)
+    return f"static const int {name}[{len(flat)}] = {{\n  {body}\n}};\n"

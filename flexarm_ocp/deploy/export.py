@@ -407,6 +407,7 @@ def _write(folder, name, kind, ctrl, plan, model, plant, functions, x0, steps, t
                                                model.input_names)
     texts[f"{name}_bench.c"] = tpl.bench_program(kind, x0, tau_b,
                                                  ctrl.warmup if ctrl else 0, cycle,
+                                                 loop_steps=steps if ctrl else 0,
                                                  **(ctrl.bench if ctrl else {}))
     texts["Makefile"] = tpl.makefile(lib)
     texts["CMakeLists.txt"] = tpl.cmakelists(lib)

@@ -23,8 +23,9 @@ import numpy as np
 
 from ..control.mpc import MPCController
 from ..core.errors import FlexarmError
-from .cdata import c_array
-from .mpc_solver_c import MAX_ITER, PRIMAL_TOL, SOLVER_SOURCE, least_distance_data
+from .cdata import c_array, c_int_array
+from .least_distance import least_distance_data
+from .mpc_solver_c import MAX_ITER, PRIMAL_TOL, SOLVER_SOURCE
 from .spec import CController, start
 
 __all__ = ["mpc_controller", "SOLVER"]
@@ -36,15 +37,17 @@ BENCH = {"calls": 2000, "restarts": 1, "samples": 2000}
 
 
 _AFFINE = """\
-/* out[i] = off[i] + sum_j map[i][j] z[j], i < n (rows of PFX_NA entries) */
-static void PFX_affine(const double *map, const double *off, int n, const double *z,
-                       double *out)
+/* out[i] = off[i] + sum_j map[j][i] z[j], i < n (map stored by columns: PFX_NA rows of n,
+   so the inner loop is independent updates) */
+static void PFX_affine(const double *restrict map, const double *restrict off, int n,
+                       const double *restrict z, double *restrict out)
 {
   int i, j;
-  for (i = 0; i < n; ++i) {
-    double v = off[i];
-    for (j = 0; j < PFX_NA; ++j) v += map[i * PFX_NA + j] * z[j];
-    out[i] = v;
+  for (i = 0; i < n; ++i) out[i] = off[i];
+  for (j = 0; j < PFX_NA; ++j) {
+    const double *restrict col = map + j * n;
+    double zj = z[j];
+    for (i = 0; i < n; ++i) out[i] += col[i] * zj;
   }
 }
 """
@@ -70,7 +73,7 @@ _STEP = """\
       for (j = 0; j < PFX_NV; ++j) d[i] += PFX_D_U[i * PFX_NV + j] * PFX_u[j];
   } else {
     s->failures++;
-    PFX_nw = 0;
+    PFX_clear();
     for (i = 0; i < PFX_NU; ++i) {
       double kt = 0.0, kx = 0.0;
       for (j = 0; j < PFX_NU; ++j) kt += PFX_KTAU[i * PFX_NU + j] * s->prev[j];
@@ -87,7 +90,7 @@ _INIT = """\
   int i;
   for (i = 0; i < PFX_NU; ++i) s->prev[i] = 0.0;
   s->failures = 0;
-  PFX_nw = 0;  /* empty working set */
+  PFX_seed();  /* the cold start's working set, factored (independent of the state) */
 """
 
 
@@ -133,16 +136,18 @@ def mpc_controller(ctrl, model, offset):
             f"#define PFX_NA {npred + nu}  /* augmented state [dx; dtau_prev] */\n"
             f"#define PFX_NV {nv}  /* QP variables: N increments, N x soft slacks */\n"
             f"#define PFX_NR {nr}  /* QP rows with a finite bound (bounds and constraints) */\n"
+            f"#define PFX_NI {ld['ni']}  /* dense columns of the rows (then one entry each) */\n"
             f"#define PFX_MAX_ITER {MAX_ITER}  /* working-set changes per sample */\n"
             f"#define PFX_PRIMAL_TOL {PRIMAL_TOL!r}\n"
             f"#define PFX_NSEED {ld['seed'].size}  /* rows of the cold start */\n"
-            "static const int PFX_SEED[%d] = {%s};\n" % (
-                max(1, ld["seed"].size), ", ".join(str(int(i)) for i in ld["seed"]) or "0"))
+            + c_int_array("PFX_SEED", ld["seed"]) + c_int_array("PFX_MD", ld["dense_rows"])
+            + c_int_array("PFX_TC", ld["tail_col"]) + c_int_array("PFX_SIMPLE", ld["simple"]))
     data += "".join(c_array(n, v) for n, v in [
         ("PFX_X_EQ", qp["x_eq"]), ("PFX_TAU_EQ", qp["tau_eq"]), ("PFX_LIMIT", qp["limits"]),
-        ("PFX_PI", qp["projection"]), ("PFX_M", ld["M"]), ("PFX_LO_MAP", ld["lo_map"]),
-        ("PFX_LO_OFF", ld["lo_off"]), ("PFX_HI_MAP", ld["hi_map"]),
-        ("PFX_HI_OFF", ld["hi_off"]), ("PFX_D_MAP", ld["d_map"]), ("PFX_D_OFF", ld["d_off"]),
+        ("PFX_PI", qp["projection"]), ("PFX_M", ld["dense"]), ("PFX_TV", ld["tail_val"]),
+        ("PFX_LO_MAP", ld["lo_map"].T), ("PFX_LO_OFF", ld["lo_off"]),
+        ("PFX_HI_MAP", ld["hi_map"].T), ("PFX_HI_OFF", ld["hi_off"]),
+        ("PFX_D_MAP", ld["d_map"].T), ("PFX_D_OFF", ld["d_off"]),
         ("PFX_D_U", ld["d_u"]), ("PFX_K", qp["gain"]), ("PFX_KTAU", qp["torque_gain"])])
     data += ("/* the solver's vectors (static: PFX_step is not reentrant) */\n"
              "static double PFX_lo[PFX_NR], PFX_hi[PFX_NR], PFX_u[PFX_NV];\n\n")

@@ -240,7 +240,8 @@ def test_program(kind, x0, steps, tau=None, state_names=(), input_names=()):
             "      return 1;\n    }\n  }\n  return 0;\n}\n")
 
 
-def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, samples=1000):
+def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, samples=1000,
+                  loop_steps=0, loop_repeats=5):
     """``PFX_bench.c``: per-call cost of the model step and of the controller (or plan) step,
     measured in C (best of several timing loops), printed as one JSON object.
 
@@ -260,16 +261,27 @@ def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, sam
         Runs of ``samples`` samples from ``PFX_init`` in the first-samples timing loop.
     samples : int, optional
         Samples per run of that loop.
+    loop_steps : int, optional
+        Samples of the closed loop against the exported model from x0 (the test's loop) in
+        which each controller call is timed on the monotonic clock; 0: no such loop.
+    loop_repeats : int, optional
+        Runs of that loop; each sample's time is its best over the runs (the work of a sample
+        is the same in every run, so the best strips the machine's interruptions), and the
+        median and maximum over the samples are printed.
 
     Returns
     -------
     str
     """
     has_ctrl = kind not in ("plan", "model")
+    looped = has_ctrl and loop_steps > 0
     text = ("/* PFX_bench.c: per-call cost in C; prints one JSON object (microseconds). */\n"
+            + ("#define _POSIX_C_SOURCE 199309L  /* clock_gettime */\n#include <stdlib.h>\n"
+               if looped else "") +
             "#include <stdio.h>\n#include <time.h>\n#include \"PFX.h\"\n\n"
             + c_array("PFX_B_X0", x0) + c_array("PFX_B_TAU", tau) +
             "\nstatic double PFX_now(void) { return (double)clock() / CLOCKS_PER_SEC; }\n\n"
+            + (_WALL_CLOCK % int(loop_steps) if looped else "") +
             "int main(void)\n{\n  volatile double sink = 0.0;\n  double x[PFX_NX], u[PFX_NU], "
             "best, t0, dt;\n  long k, n;\n  int i, r;\n")
     if has_ctrl:
@@ -301,9 +313,14 @@ def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, sam
                  "      }\n    }\n"
                  f"    dt = (PFX_now() - t0) / {float(samples) * int(restarts)!r};\n"
                  "    if (dt < first) first = dt;\n  }\n"
+                 + (_closed_loop(kind, loop_repeats) if looped else "") +
                  "  printf(\"{\\\"model_step_us\\\": %.6g, \\\"controller_step_us\\\": %.6g, "
-                 "\\\"controller_first_1000_us\\\": %.6g}\\n\", best * 1e6, steady * 1e6, "
-                 "first * 1e6);\n")
+                 "\\\"controller_first_1000_us\\\": %.6g" + (
+                     ", \\\"loop_median_us\\\": %.6g, \\\"loop_max_us\\\": %.6g, "
+                     "\\\"loop_samples\\\": %d" if looped else "") +
+                 "}\\n\", best * 1e6, steady * 1e6, first * 1e6"
+                 + (", PFX_LOOP_T[PFX_LOOP_N / 2] * 1e6, PFX_LOOP_T[PFX_LOOP_N - 1] * 1e6, "
+                    "PFX_LOOP_N" if looped else "") + ");\n")
     elif kind == "plan":
         text += ("  steady = 1e300;\n  for (r = 0; r < 3; ++r) {\n    n = 1000000;\n"
                  "    t0 = PFX_now();\n    for (k = 0; k < n; ++k) {\n"
@@ -315,6 +332,42 @@ def bench_program(kind, x0, tau, warmup, cycle, calls=1000000, restarts=200, sam
     else:
         text += "  printf(\"{\\\"model_step_us\\\": %.6g}\\n\", best * 1e6);\n"
     return text + "  (void)sink;\n  return 0;\n}\n"
+
+
+_WALL_CLOCK = """\
+static double PFX_wall(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+#define PFX_LOOP_N %d
+static double PFX_LOOP_T[PFX_LOOP_N];
+
+static int PFX_cmp(const void *a, const void *b)
+{
+  double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
+"""
+
+
+def _closed_loop(kind, repeats):
+    """The bench's closed loop: each controller call timed, its best over the runs kept."""
+    fill = ("PFX_model_measure(x, in);" if kind == "lqg" else
+            "for (i = 0; i < PFX_NX; ++i) in[i] = x[i];")
+    return ("  for (k = 0; k < PFX_LOOP_N; ++k) PFX_LOOP_T[k] = 1e300;\n"
+            f"  for (r = 0; r < {int(repeats)}; ++r) {{\n    PFX_init(&s);\n"
+            "    for (i = 0; i < PFX_NX; ++i) x[i] = PFX_B_X0[i];\n"
+            "    for (k = 0; k < PFX_LOOP_N; ++k) {\n"
+            f"      {fill}\n      t0 = PFX_wall();\n"
+            "      PFX_step(&s, (double)k * PFX_PERIOD, in, u);\n"
+            "      dt = PFX_wall() - t0;\n"
+            "      if (dt < PFX_LOOP_T[k]) PFX_LOOP_T[k] = dt;\n"
+            "      if (PFX_model_step(x, u, x) < 0) break;\n    }\n  }\n"
+            "  qsort(PFX_LOOP_T, PFX_LOOP_N, sizeof(double), PFX_cmp);\n")
 
 
 def makefile(sources):
