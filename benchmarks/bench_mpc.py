@@ -15,11 +15,15 @@ the seed arm's NMPC-RTI median <= 2 ms; MPC keeps the deflection bound (1 % allo
 plant/prediction mismatch) that the clipped LQR violates, and settles no later.  NMPC on
 the paper arm (7-mode prediction model, 7 RK4 substeps per period) takes seconds per step:
 only a few samples are timed, no closed loop.
+With do-mpc installed (an optional peer: ``pip install do-mpc``), the same linear problem
+solved by do-mpc (IPOPT on its CasADi NLP, benchmarks/_do_mpc_peer.py) runs the same closed
+loop on the lab rig, each ``make_step`` timed.
 Run: ``python benchmarks/bench_mpc.py [--quick]`` (quick: lab-rig only).
 """
 import sys
 import warnings
 
+import _do_mpc_peer
 import numpy as np
 from _common import report
 
@@ -35,27 +39,40 @@ def closed_loop(model, eq, x0, ctrl, t_final):
     return r, fa.step_metrics(r, model, eq)
 
 
-def measure(arm, kind, t_final=3.0):
+def _case(arm):
+    """The arm's limits, its full model, the goal and the 30° start."""
     tl, bound, at = CASES[arm]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         model = fa.FlexibleArmModel(arm)
     eq = model.static_equilibrium([0.0])
     x0 = model.static_equilibrium([np.radians(30)]).x
+    return tl, bound, at, model, eq, x0
+
+
+def _loop_fields(r, m, bound, tl):
+    """The closed loop's outcome columns."""
+    return {"settling_s": m["settling_time_s"], "peak_defl_mm": m["peak_tip_deflection_m"] * 1e3,
+            "bound_mm": bound * 1e3, "peak_torque": float(np.abs(np.asarray(r.tau)).max()),
+            "torque_limit": tl}
+
+
+def measure(arm, kind, t_final=3.0):
+    tl, bound, at, model, eq, x0 = _case(arm)
     ctrl = fa.mpc(model, eq, kind=kind, limits=fa.Limits(torque=tl, deflection=bound),
                   angle_tolerance=np.radians(at))
     r, m = closed_loop(model, eq, x0, ctrl, t_final)
     tm = ctrl.timing()                                # before the repeated work below resets it
     st = np.asarray(ctrl.step_times[1:])              # the first call builds caches
-    u = np.abs(np.asarray(ctrl.log_u)).max()
     # the machine's own jitter: the same sample (same state, held torque, warm start) again
     # and again, identical work each time
     x_mid = r.x[np.searchsorted(r.t, 0.1)]
     same = []
-    for _ in range(500):
-        ctrl.reset()
-        ctrl(0.0, x_mid)
-        same.append(ctrl.step_times[-1])
+    with fa.single_blas_thread():                     # as simulate runs its loop
+        for _ in range(500):
+            ctrl.reset()
+            ctrl(0.0, x_mid)
+            same.append(ctrl.step_times[-1])
     split = {}
     if kind == "nmpc":
         split = {"feedback_median_ms": tm["feedback"]["median_s"] * 1e3,
@@ -70,19 +87,13 @@ def measure(arm, kind, t_final=3.0):
             "p99_ms": float(np.percentile(st, 99)) * 1e3, "max_ms": float(st.max()) * 1e3,
             "same_work_median_ms": float(np.median(same)) * 1e3,
             "same_work_p99_ms": float(np.percentile(same, 99)) * 1e3,
-            "settling_s": m["settling_time_s"], "peak_defl_mm": m["peak_tip_deflection_m"] * 1e3,
-            "bound_mm": bound * 1e3, "peak_torque": float(u), "torque_limit": tl}
+            **_loop_fields(r, m, bound, tl)}
 
 
 def nmpc_samples(arm, samples=5):
     """Per-step time of NMPC-RTI over a few samples at the offset state only (the paper arm's
     7-mode prediction model makes a step take seconds: no closed loop)."""
-    tl, bound, at = CASES[arm]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = fa.FlexibleArmModel(arm)
-    eq = model.static_equilibrium([0.0])
-    x0 = model.static_equilibrium([np.radians(30)]).x
+    tl, bound, at, model, eq, x0 = _case(arm)
     ctrl = fa.mpc(model, eq, kind="nmpc", limits=fa.Limits(torque=tl, deflection=bound),
                   angle_tolerance=np.radians(at))
     for k in range(samples):
@@ -96,19 +107,28 @@ def nmpc_samples(arm, samples=5):
 
 
 def clipped_lqr(arm, t_final=3.0):
-    tl, bound, _ = CASES[arm]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        model = fa.FlexibleArmModel(arm)
-    eq = model.static_equilibrium([0.0])
-    x0 = model.static_equilibrium([np.radians(30)]).x
+    tl, bound, _, model, eq, x0 = _case(arm)
     ref = fa.lqr(model, eq, control_period=T)
     ref.controller.limits = np.array([tl])
     r, m = closed_loop(model, eq, x0, ref.controller, t_final)
     return {"arm": arm, "kind": "clipped LQR", "modes": None, "success": bool(r.success),
-            "settling_s": m["settling_time_s"], "peak_defl_mm": m["peak_tip_deflection_m"] * 1e3,
-            "bound_mm": bound * 1e3, "peak_torque": float(np.abs(np.asarray(r.tau)).max()),
-            "torque_limit": tl}
+            **_loop_fields(r, m, bound, tl)}
+
+
+def do_mpc_row(arm, t_final=3.0):
+    """do-mpc on the same linear problem as ``measure(arm, 'linear')`` (optional peer)."""
+    tl, bound, at, model, eq, x0 = _case(arm)
+    ctrl = fa.mpc(model, eq, limits=fa.Limits(torque=tl, deflection=bound),
+                  angle_tolerance=np.radians(at))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r, m, st = _do_mpc_peer.closed_loop(model, eq, x0, ctrl, t_final, T)
+    st = st[1:]
+    return {"arm": arm, "kind": "do-mpc (IPOPT), same problem",
+            "modes": ctrl.prediction_model.modes[0], "success": bool(r.success),
+            "median_ms": float(np.median(st)) * 1e3,
+            "p99_ms": float(np.percentile(st, 99)) * 1e3, "max_ms": float(st.max()) * 1e3,
+            "overruns": int(np.sum(st > T)), "fallbacks": None, **_loop_fields(r, m, bound, tl)}
 
 
 def main(quick=False):
@@ -118,6 +138,8 @@ def main(quick=False):
         rows += [measure(arm, "linear")]
         rows += [measure(arm, "nmpc") if arm == "lab-rig" else nmpc_samples(arm)]
         rows += [clipped_lqr(arm)]
+    if _do_mpc_peer.available():
+        rows += [do_mpc_row("lab-rig")]
     by = {(r["arm"], r["kind"]): r for r in rows}
     lab_lin, lab_nmpc = by[("lab-rig", "linear")], by[("lab-rig", "nmpc")]
     targets = [
@@ -135,6 +157,20 @@ def main(quick=False):
                                         f"{lab_nmpc['max_ms']:.2f} ms)",
          "met": lab_lin["overruns"] == 0 and lab_nmpc["overruns"] == 0},
     ]
+    peer = by.get(("lab-rig", "do-mpc (IPOPT), same problem"))
+    if peer is not None:
+        targets.append({
+            "what": "lab-rig linear MPC vs do-mpc on the same problem: per-step median, "
+                    "p99 (and do-mpc's overruns of 2 ms); settling, peak deflection",
+            "target": "faster, same loop",
+            "measured": f"{lab_lin['median_ms']:.3f} vs {peer['median_ms']:.1f} ms, "
+                        f"{lab_lin['p99_ms']:.3f} vs {peer['p99_ms']:.1f} ms "
+                        f"({peer['overruns']} overruns); settling {lab_lin['settling_s']} vs "
+                        f"{peer['settling_s']} s, {lab_lin['peak_defl_mm']:.3f} vs "
+                        f"{peer['peak_defl_mm']:.3f} mm",
+            "met": bool(lab_lin["median_ms"] < peer["median_ms"]
+                        and abs(lab_lin["peak_defl_mm"] - peer["peak_defl_mm"])
+                        <= 0.01 * peer["bound_mm"])})
     if ("paper", "nmpc (5 samples, open loop)") in by:
         pn = by[("paper", "nmpc (5 samples, open loop)")]
         targets.append({"what": "seed-arm NMPC-RTI whole-step median (7-mode prediction model)",

@@ -29,6 +29,7 @@ _ORIGINS = {
     "FlexarmError": ".core.errors", "ArmConfigError": ".core.errors",
     "ModelInputError": ".core.errors", "FlexarmWarning": ".core.errors",
     "UnidentifiableError": ".identification.result", "CompilerError": ".numerics.compiling",
+    "single_blas_thread": ".numerics.threads",
     "Limits": ".core.options", "Grid": ".core.options", "FreeTime": ".core.options",
     "Robustness": ".core.options", "Verification": ".core.options",
     "Solver": ".core.options", "Integrator": ".core.options",

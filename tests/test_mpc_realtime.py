@@ -87,6 +87,43 @@ def test_nmpc_reports_its_preparation_and_feedback_phases(lab):
     assert np.abs(np.asarray(ctrl.log_u)).max() <= LIMIT * (1 + 1e-12)
 
 
+def test_nmpc_first_sample_is_a_feedback_phase_prepared_at_the_goal(lab):
+    # RTI's guess before any measurement is the goal held over the horizon: linearized at
+    # construction (and at reset), so the first sample only solves its QP and prepares the
+    # next, like every later sample
+    ctrl = fa.mpc(lab, 0.0, kind="nmpc", horizon=15, limits=fa.Limits(torque=LIMIT))
+    eng = ctrl.engine
+    calls = []
+    original = eng._linearize
+    eng._linearize = lambda t, set_solver=True: (calls.append(t), original(t, set_solver))
+    ctrl(0.0, _offset(lab))
+    assert len(calls) == 1 and calls[0] == pytest.approx(ctrl.control_period)   # the next
+    ctrl.reset()
+    calls.clear()
+    ctrl(0.0, _offset(lab))
+    assert len(calls) == 1
+    u = np.asarray(ctrl.log_u).ravel()
+    assert abs(u[0]) == pytest.approx(LIMIT)     # a real move towards the goal, at the limit
+
+
+def test_simulate_runs_a_digital_loop_with_one_blas_thread(lab):
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    seen = []
+
+    def controller(t, x):
+        seen.append(max(i["num_threads"] for i in threadpoolctl.threadpool_info()
+                        if i["user_api"] == "blas"))
+        return np.zeros(1)
+
+    before = [i["num_threads"] for i in threadpoolctl.threadpool_info()]
+    fa.simulate(lab, 0.01, x0=_offset(lab), controller=controller, control_period=2e-3)
+    assert seen and set(seen) == {1}
+    assert [i["num_threads"] for i in threadpoolctl.threadpool_info()] == before
+    with fa.single_blas_thread():
+        assert all(i["num_threads"] == 1 for i in threadpoolctl.threadpool_info()
+                   if i["user_api"] == "blas")
+
+
 def test_a_goal_the_torque_limit_cannot_hold_is_refused(paper_2):
     eq = paper_2.static_equilibrium([np.radians(45)])
     hold = float(np.abs(eq.tau).max())

@@ -102,10 +102,12 @@ class RTIEngine:
                             design, C, lo, hi, lo_tau, hi_tau, np.asarray(p.torque_rate, float),
                             np.asarray(p.soft_penalty, float))
         self._interval = self.build(pred)
+        self._ready = False
         self._linearize(0.0, set_solver=False)       # at the goal: a valid Hessian
         self.solver = make_solver(self._H, self._A, p.solver, warm_start=p.warm_start,
                                   max_iter=p.max_iter)
         self._dense = hasattr(self.solver, "set_matrices")
+        self._at_goal = True           # the solver holds the goal's linearization already
         self.reset()
 
     def _setup_numbers(self, x_eq, tau0, design, C, lo, hi, lo_tau, hi_tau, rate, penalty):
@@ -242,10 +244,17 @@ class RTIEngine:
         self._ready = True
 
     def reset(self):
-        """Forget the trajectory guess, the warm start and the timings."""
-        self._ready = False
+        """Forget the trajectory guess, the warm start and the timings, and prepare the first
+        sample at the goal (the guess every RTI starts from: the goal held over the horizon),
+        so the first sample is a feedback phase like every other, not a preparation too."""
         self._last = None
         self.solver.reset()
+        if not self._at_goal:          # (the 7-mode seed arm's linearization takes 2 s)
+            self._Z[:] = 0.0
+            self._D[:] = 0.0
+            self._linearize(0.0)
+            self._at_goal = True
+        self._ready = True
         self.solve_times, self.prepare_times = [], []
         self.timed_out = False
 
@@ -263,6 +272,7 @@ class RTIEngine:
         t0 = time.perf_counter()
         N, na, nu = self.N, self.na, self.nu
         Z, D = self._Z, self._D
+        self._at_goal = False
         if self._last is not None:                   # a fresh solution: Z = ζ_1..ζ_N, ζ_N
             d0, w = self._last
             zn = (self._zbar + self._Th0 @ d0 + self._Th @ w).reshape(N, na)
@@ -282,8 +292,8 @@ class RTIEngine:
             self.prepare_times.append(time.perf_counter() - t0)
 
     def step(self, t, dx, prev, time_left=None):
-        """Feedback phase: one QP for the measured deviation state (the first sample also
-        prepares, from a constant guess).
+        """Feedback phase: one QP for the measured deviation state (after a failed QP the next
+        sample also prepares, from a constant guess at its state).
 
         Parameters
         ----------
@@ -307,6 +317,7 @@ class RTIEngine:
         """
         N, nu, n, nx = self.N, self.nu, self.n, self.nx
         if not self._ready:
+            self._at_goal = False
             self._Z[:, :nx] = dx
             self._Z[:, nx:] = prev
             self._D[:] = 0.0

@@ -176,7 +176,7 @@ class QPSolver:
         Warm start x0 = v[shift] from the last solution v (default: v itself).
     warm_start : bool, optional
         Start each solve from the last solution and its multipliers (default); False: from
-        zero (qrqp cycles from some dual warm starts, docs/validation.md §V36).
+        zero (qrqp cycled from some dual warm starts).
 
     Attributes
     ----------

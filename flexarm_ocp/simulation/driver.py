@@ -26,6 +26,7 @@ from ..core.options import Integrator
 from ..core.progress import reporter
 from ..core.validation import not_allowed
 from ..model.validity import large_bending_message, unstiffened_validity_messages
+from ..numerics.threads import single_blas_thread
 from .callables import PyFunction, python_input
 from .inputs import (
     blowup_check,
@@ -401,7 +402,8 @@ def _simulate(model, t_final, x0, torque, controller, joint_motion, output_dt, s
     if joint_motion is not None:
         x, tau, failure = _joint_motion(run, x0, joint_motion)
     elif controller is not None and req.control_period is not None:
-        x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
+        with single_blas_thread():    # a digital loop of small products: no BLAS hand-offs
+            x, tau, failure = _digital_controller(run, x0, controller, req.control_period)
     elif controller is not None or callable(torque):
         x, tau, failure = _continuous_input(run, x0, torque, controller)
     else:
