@@ -99,6 +99,21 @@ def test_convergence_rule():
     assert not reference_converged(np.inf, 1e-5, 0.02)
 
 
+@pytest.mark.slow
+def test_an_upright_goal_is_held_by_locked_joints_on_a_fine_mesh():
+    # the seed arm upright is an inverted pendulum under constant torque (lowest eigenvalue of
+    # the pencil −3g/2L = −14.7 s⁻²); on 32 elements the largest is 7.5e10, and a threshold
+    # relative to it (1e-9 λ_max = 75) once took the goal for stable: the replay then held the
+    # torque and the arm fell
+    m = fa.FlexibleArmModel("paper", elements=32)
+    up = np.array([np.pi / 2])
+    tau = np.asarray(m.static_equilibrium(up).tau, float).reshape(1, -1)
+    r = replay(m, np.array([0.0, 0.02]), np.vstack([tau, tau]), up, up, lambda t: up,
+               hold=0.2)
+    assert r.hold_mode == "locked joints"
+    assert r.success and r.residual_vibration < 1e-7     # at rest in the equilibrium
+
+
 def test_tip_gradient_is_the_floating_frame_row_and_the_exact_linearization():
     ff = fa.FlexibleArmModel("lab-rig")
     np.testing.assert_allclose(tip_gradient(ff, np.zeros(ff.nq))[ff.elastic_slices[-1]],

@@ -95,6 +95,26 @@ def test_refinement_meets_the_tolerance_and_the_plan_holds_better(seed4, refined
     assert r_auto < 0.2 * m.errors[-1]   # the measured 0.035–0.11 of the largest error (§V44)
 
 
+@pytest.mark.slow
+def test_a_fast_move_fifty_intervals_cannot_plan_is_planned_and_verified_on_a_refined_mesh(
+        seed4):
+    # the seed arm on 4 elements with the default 10 % deflection bound, 90 degrees in 0.77 s,
+    # 3 % above the shortest move found with the bound: 50 equal intervals make it infeasible;
+    # the refined mesh (100 -> ~300 intervals) solves it within the error tolerance, verified
+    # on the exact model with a residual 1/50 of the rigid plan's
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        coarse = fa.plan(seed4, np.pi / 2, duration=0.77,
+                         grid=fa.Grid(intervals=50, elements=None))
+        auto = fa.plan(seed4, np.pi / 2, duration=0.77, grid=fa.Grid(elements=None))
+    assert not coarse.success and "0.77 s did not converge" in coarse.message
+    assert auto.success and auto.verified
+    m = auto.mesh
+    assert m.met and m.intervals[0] == 100 and m.intervals[-1] > 200
+    assert m.errors[-1] <= m.tolerance < m.errors[0]
+    assert auto.residual_vibration < 0.05 * auto.rigid_residual_vibration
+
+
 def test_a_fixed_grid_is_not_refined(fixed50):
     assert fixed50.mesh is None and fixed50.request.mesh is None
     np.testing.assert_allclose(fixed50.t_knots, np.linspace(0, fixed50.duration, 51),

@@ -267,7 +267,9 @@ def _simulate_exact(*args, **kw):
 def _unstable_under_constant_torque(model, q_eq):
     M, K, _ = (np.array(m) for m in model.modal_matrices(q_eq))
     lam = scipy.linalg.eigh(0.5 * (K + K.T), 0.5 * (M + M.T), eigvals_only=True)
-    return bool(lam[0] < -1e-9 * max(1.0, abs(lam[-1])))
+    # a negative eigenvalue beyond the rounding of the largest (eigh: about n eps |λ_max|); a
+    # fraction 1e-9 of |λ_max| hid the inverted pendulum's −3g/2L on 32 elements (λ_max 1e11)
+    return bool(lam[0] < -100.0 * np.finfo(float).eps * max(1.0, abs(lam[-1])))
 
 
 def replay(fine, t_knots, tau_knots, start, goal, plan_angles, hold=3.0, output_dt=None):
