@@ -153,6 +153,17 @@ def test_progress_events_and_the_old_callbacks(seed2):
     assert old_iter == its and old_stages == [e.message for e in events if e.kind == "stage"]
 
 
+def test_a_progress_event_callable_under_the_old_keyword_gets_events(seed2, capsys):
+    # plan(progress=fa.print_progress), the natural spelling, called the stock printer with
+    # the old callback's three arguments (TypeError from inside the solve)
+    with pytest.warns(DeprecationWarning, match="progress"):
+        p = fa.plan(seed2, 1.0, duration=1.0, grid=fa.Grid(intervals=20, degree=2),
+                    verify=False, progress=fa.print_progress)
+    assert p.success
+    out = capsys.readouterr().out
+    assert "[plan] " in out
+
+
 def test_plan_results_are_immutable(seed2):
     p = fa.plan(seed2, 1.0, duration=1.0, grid=fa.Grid(intervals=20, degree=2), verify=False)
     with pytest.raises(dataclasses.FrozenInstanceError):

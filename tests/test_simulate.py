@@ -192,6 +192,15 @@ def test_joint_motion_prescribed_and_drive_torque_does_the_work(rig):
     assert work == pytest.approx(gain, rel=2e-4, abs=1e-9)
 
 
+def test_joint_motion_returning_only_angles_is_refused(rig):
+    # one value for a one-joint arm once stood for angle, rate and acceleration alike (a
+    # torque's single value is repeated for every joint; a motion's three values differ)
+    with pytest.raises(ModelInputError,
+                       match=r"returned 1 values; the model needs 3 \(angles, rates and "
+                             r"accelerations"):
+        simulate(rig, 0.1, joint_motion=lambda t: [0.1])
+
+
 def test_joint_motion_samples_match_the_callable(rig):
     """(times, angles) samples become a C2 spline inside the integrator: same response as the
     analytic callable to the spline's interpolation error, and the pose is held at the end."""

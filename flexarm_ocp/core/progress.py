@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from .legacy import user_stacklevel
 from .validation import callable_or_none
 
-__all__ = ["Progress", "reporter", "print_progress"]
+__all__ = ["Progress", "reporter", "print_progress", "takes_one_event"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,21 @@ def print_progress(event):
         print(f"[{event.task}] {event.message}", flush=True)
     elif event.kind == "advance" and event.fraction is not None:
         print(f"[{event.task}] {100 * event.fraction:5.1f} %", flush=True)
+
+
+def takes_one_event(fn):
+    """Whether ``fn`` is a ``progress(event)`` callable (one required positional parameter),
+    not an earlier release's callback of several.
+
+    Parameters
+    ----------
+    fn : callable
+
+    Returns
+    -------
+    bool
+    """
+    return _positional_arity(fn) == 1
 
 
 def _positional_arity(fn):

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..core.legacy import user_stacklevel
 from ..core.options import FreeTime, Grid, Limits, Robustness, Solver, Verification
+from ..core.progress import takes_one_event
 from .request import PlanInputError
 
 __all__ = ["PLAN_SETTINGS", "plan_keywords", "translate_legacy_plan", "verification_of",
@@ -130,6 +131,8 @@ def _old_callbacks(iterations, stages):
     violation)`` and ``stages(message)`` (None when neither was given)."""
     if iterations is None and stages is None:
         return None
+    if stages is None and takes_one_event(iterations):
+        return iterations            # a progress(event) under the old keyword's name
 
     def progress(event):
         if event.kind == "iteration" and iterations is not None:

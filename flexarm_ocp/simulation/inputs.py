@@ -81,7 +81,7 @@ def initial_state(model, x0, angles0=None, torque0=None, released=True):
                           f"{model.nq} coordinates q, or the full state of {model.nx} values")
 
 
-def vector_function(fn, n, what):
+def vector_function(fn, n, what, repeat=True, needs=None):
     """A user callable wrapped so that it returns a float vector of length n.
 
     Parameters
@@ -89,9 +89,14 @@ def vector_function(fn, n, what):
     fn : callable
         The user's function.
     n : int
-        Values it must return (a single value is repeated n times).
+        Values it must return (a single value is repeated n times when ``repeat``).
     what : str
         How it is called, for messages (e.g. ``"controller(t, x)"``).
+    repeat : bool, optional
+        Whether a single value stands for all n (one torque for every joint); False where the
+        values mean different things (a joint motion's angles, rates and accelerations).
+    needs : str, optional
+        What the n values are, for the message of a wrong count.
 
     Returns
     -------
@@ -105,9 +110,10 @@ def vector_function(fn, n, what):
         except (TypeError, ValueError):
             raise ModelInputError(f"{what} returned {show(value)}: must return numbers, one "
                                   f"per joint ({n})") from None
-        out = np.repeat(out, n) if out.size == 1 else out
+        out = np.repeat(out, n) if repeat and out.size == 1 else out
         if out.size != n:
-            raise ModelInputError(f"{what} returned {out.size} values; the model needs {n}")
+            raise ModelInputError(f"{what} returned {out.size} values; the model needs {n}"
+                                  + (f" ({needs})" if needs else ""))
         return out
     return wrapped
 
@@ -252,7 +258,8 @@ def motion_input(joint_motion, nu, t_final=1.0, warn=True):
         def flat(t):
             return np.concatenate([np.atleast_1d(np.asarray(v, float)).ravel()
                                    for v in joint_motion(t)])
-        numeric = vector_function(flat, 3 * nu, "joint_motion(t)")
+        numeric = vector_function(flat, 3 * nu, "joint_motion(t)", repeat=False,
+                                  needs="angles, rates and accelerations of each joint")
         numeric(0.0)   # a wrong count is refused before any tracing
         probes = [(f * t_final,) for f in (0.0, 0.13, 0.29, 0.5, 0.71, 0.87, 1.0)]
         return numeric, python_input(joint_motion, numeric, 0, 3 * nu, "joint_motion(t)",
