@@ -253,8 +253,9 @@ class MPCController:
             the previous plan or the LQR law because the QP did not finish in time),
             ``failures`` (QP failures); for ``kind='nmpc'`` also ``feedback`` and
             ``preparation``, each with ``median_s``, ``p99_s``, ``max_s`` (the QP after the
-            measurement; the linearization for the next sample).  None values before any
-            sample.
+            measurement; the linearization for the next sample), ``integrator`` (the
+            prediction's, 'rk4' or 'exponential') and ``linearizations`` (preparations that
+            took new sensitivities).  None values before any sample.
         """
         out = stats(self.step_times)
         out.update(budget_s=self.clock.budget, overruns=self.clock.overruns,
@@ -262,6 +263,8 @@ class MPCController:
         if self.kind == "nmpc":
             out["feedback"] = stats(self.engine.solve_times)
             out["preparation"] = stats(self.engine.prepare_times)
+            out["integrator"] = self.engine.integrator
+            out["linearizations"] = self.engine.linearizations
         return out
 
     def __repr__(self):
@@ -390,6 +393,7 @@ def mpc(model, goal=None, *, horizon=50, control_period=2e-3, limits=None, kind=
         torque_limit=lim, torque_rate=rate, soft_rows=C, soft_lower=lo, soft_upper=hi,
         soft_scale=scale, soft_penalty=np.full(C.shape[0], float(soft_penalty)),
         solver=settings.qp, warm_start=settings.warm_start, max_iter=int(settings.max_iter),
+        integrator=settings.integrator,
         deadline=settings.deadline, reference=ref, estimator=observer,
         spillover_radius=radius)
     return MPCController(problem)

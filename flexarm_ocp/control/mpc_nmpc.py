@@ -4,10 +4,11 @@ step per sample on the multiple-shooting problem of the nonlinear reduced model.
 Each sample is split in two phases around the measurement:
 
 * **preparation** (after the last torque was applied, before the next measurement): with
-  the guess (ζ̄_k, Δ̄_k) shifted from the last solution, ζ̄_0 the predicted next state, one
-  call of a CasADi function mapped over the N intervals gives the RK4 end states
-  F(x̄_k, τ̄_k) (``substeps`` RK4 steps per interval, enough for the fastest mode of the
-  prediction model) and their Jacobians A_k, B_k; the QP in the deviations d_k = ζ_k − ζ̄_k,
+  the guess (ζ̄_k, Δ̄_k) shifted from the last solution, ζ̄_0 the predicted next state, the
+  prediction intervals (:mod:`~flexarm_ocp.control.mpc_intervals`: RK4 with exact Jacobians
+  per interval, or the exponential integrator with the sample's linearization where RK4
+  would not fit the period) give the end states F(x̄_k, τ̄_k) and the sensitivities
+  A_k, B_k; the QP in the deviations d_k = ζ_k − ζ̄_k,
   w_k = Δ_k − Δ̄_k, with the linearized dynamics d_{k+1} = Φ_k d_k + Γ_k w_k + c_k (c_k the
   shooting defects), is condensed with d_0 left free: its Hessian and constraint matrix are
   handed to the QP solver, its gradient and bounds are kept as affine maps of d_0 (same
@@ -16,54 +17,19 @@ Each sample is split in two phases around the measurement:
 * **feedback** (the measurement known): d_0 = ζ_0 − ζ̄_0, the gradient and bounds from their
   maps, one QP solve; the full step is taken and Δ_0 applied.
 
-The preparation function writes into preallocated NumPy buffers (``Function.buffer``), so no
-dense matrix is converted between CasADi and NumPy per sample.
+The intervals write into preallocated NumPy buffers (``Function.buffer``), so no dense
+matrix is converted between CasADi and NumPy per sample.
 """
 from __future__ import annotations
 
-import math
 import time
 
-import casadi as ca
 import numpy as np
 
-from ..numerics.compiling import CompilerError, compile_function, compiler
+from .mpc_intervals import choose_integrator
 from .mpc_qp import make_solver
 
-__all__ = ["RTIEngine", "interval_function"]
-
-
-def interval_function(model, period, substeps):
-    """(x, τ) -> (x⁺, ∂x⁺/∂x, ∂x⁺/∂τ) of ``substeps`` RK4 steps over one period.
-
-    Parameters
-    ----------
-    model : FlexibleArmModel
-        The prediction model.
-    period : float
-        Interval length (s).
-    substeps : int
-        RK4 steps per interval.
-
-    Returns
-    -------
-    casadi.Function
-    """
-    f = model.forward_dynamics
-    try:
-        x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.n_joints)
-        f(x, u)
-    except (RuntimeError, NotImplementedError, TypeError):   # an MX model function
-        x, u = ca.MX.sym("x", model.nx), ca.MX.sym("u", model.n_joints)
-    h = period / substeps
-    y = x
-    for _ in range(substeps):
-        k1 = f(y, u)
-        k2 = f(y + 0.5 * h * k1, u)
-        k3 = f(y + 0.5 * h * k2, u)
-        k4 = f(y + h * k3, u)
-        y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return ca.Function("rk4_interval", [x, u], [y, ca.jacobian(y, x), ca.jacobian(y, u)])
+__all__ = ["RTIEngine"]
 
 
 class RTIEngine:
@@ -78,13 +44,21 @@ class RTIEngine:
     Attributes
     ----------
     problem : MPCProblem
+    intervals : RK4Intervals or ExponentialIntervals
+        The prediction intervals.
+    integrator : str
+        Their name, 'rk4' or 'exponential'.
     substeps : int
         RK4 steps per control period (ω_max h <= 1 for the fastest mode of the prediction
-        model).
+        model); 1 for the exponential integrator.
     solve_times : list of float
         Wall time of each feedback phase (gradient and bounds from d_0, one QP).
     prepare_times : list of float
         Wall time of each preparation phase (integration, linearization, condensing).
+    linearizations : int
+        Preparations since :meth:`reset` that took new sensitivities and handed a new QP
+        matrix to the solver (every one with RK4; with the exponential integrator those
+        where its held linearization moved, the others update the QP's vectors only).
     """
 
     def __init__(self, problem):
@@ -93,7 +67,8 @@ class RTIEngine:
         nx, nu, N, T = pred.nx, pred.n_joints, p.horizon, p.control_period
         self.nx, self.nu, self.na, self.N, self.T = nx, nu, nx + nu, N, T
         w_max = float(np.abs(np.linalg.eigvals(np.asarray(design.sys.A))).max())
-        self.substeps = max(1, math.ceil(w_max * T))
+        self.intervals = choose_integrator(pred, T, N, w_max, p.integrator)
+        self.integrator, self.substeps = self.intervals.name, self.intervals.substeps
         self.ns = p.n_soft
         self.reference = p.reference
         C, lo, hi = p.scaled_soft()
@@ -101,7 +76,6 @@ class RTIEngine:
         self._setup_numbers(np.asarray(p.x_prediction, float), np.asarray(p.tau_eq, float),
                             design, C, lo, hi, lo_tau, hi_tau, np.asarray(p.torque_rate, float),
                             np.asarray(p.soft_penalty, float))
-        self._interval = self.build(pred)
         self._ready = False
         self._linearize(0.0, set_solver=False)       # at the goal: a valid Hessian
         self.solver = make_solver(self._H, self._A, p.solver, warm_start=p.warm_start,
@@ -124,15 +98,19 @@ class RTIEngine:
         self.n, self.m, self._nt = n, m, nt
         self._M = np.zeros((N + 1, na, fc + 1 + na))  # per step [Θ rows | free | Θ0 rows]
         self._M[0, :, fc + 1:] = np.eye(na)          # d_0 itself
+        self._powers = np.zeros((N + 1, na, na))     # Φ^i of constant sensitivities
+        self._powers[0] = np.eye(na)
+        self._condensed = False                      # H, A, G0, L0 hold the solver's Φ, Γ
+        self.linearizations = 0
+        self._G = np.zeros((N + 1, na, nu))          # Φ^i Γ, and a zero block
+        k, j = np.indices((N, N))
+        self._toeplitz = np.where(j <= k, k - j, N)  # block (k, j) of Θ: Φ^{k−j} Γ or zero
         self._Phi = np.zeros((N, na, na))
         self._Phi[:, nx:, nx:] = np.eye(nu)
         self._Gam = np.zeros((N, na, nu))
         self._Gam[:, nx:, :] = np.eye(nu)
         self._Z, self._D = np.zeros((N + 1, na)), np.zeros((N, nu))
         self._Zr, self._Dr = np.zeros((N, na)), np.zeros((N, nu))
-        self._xin, self._uin = np.zeros((N, nx)), np.zeros((N, nu))
-        self._xn = np.zeros((N, nx))
-        self._Ab, self._Bb = np.zeros((N, nx, nx)), np.zeros((N, nu, nx))
         pen = np.tile(penalty, N)
         H = np.zeros((n, n))
         H[fc:, fc:] = np.diag(2e-3 * pen)
@@ -154,37 +132,6 @@ class RTIEngine:
         self._lo_tau, self._hi_tau = np.tile(lo_tau, N), np.tile(hi_tau, N)
         self._lo_s, self._hi_s = np.tile(lo, N), np.tile(hi, N)
 
-    def build(self, pred):
-        """The interval function of the prediction mapped over the N intervals, writing
-        into preallocated NumPy arrays (``casadi.Function.buffer``).
-
-        Parameters
-        ----------
-        pred : FlexibleArmModel
-            Prediction model.
-
-        Returns
-        -------
-        callable
-            Evaluates the RK4 end states and their Jacobians of the N intervals at the
-            inputs in the arrays (compiled to C, cached on disk, when a C compiler is found).
-        """
-        F = interval_function(pred, self.T, self.substeps).map(self.N)
-        ins = F.mx_in()
-        F = ca.Function("rti_intervals", ins, [ca.densify(o) for o in F.call(ins)])
-        if compiler() is not None:      # compiled C: several times faster than CasADi's VM
-            try:
-                F = compile_function(F, jacobian=False)
-            except CompilerError:
-                pass
-        buf, evaluate = F.buffer()
-        buf.set_arg(0, memoryview(self._xin.reshape(-1)))
-        buf.set_arg(1, memoryview(self._uin.reshape(-1)))
-        for k, a in enumerate([self._xn, self._Ab, self._Bb]):
-            buf.set_res(k, memoryview(a.reshape(-1)))
-        self._buf = buf                              # keeps the views alive
-        return evaluate
-
     def _condense(self, c):
         """The rows of d_1..d_N = Θ w + f + Θ0 d_0 into ``_M`` (c: the shooting defects)."""
         M, Phi, Gam, nu, fc = self._M, self._Phi, self._Gam, self.nu, self.N * self.nu
@@ -192,6 +139,37 @@ class RTIEngine:
             np.matmul(Phi[k], M[k], out=M[k + 1])
             M[k + 1, :, k * nu:(k + 1) * nu] = Gam[k]
             M[k + 1, :, fc] += c[k]
+        return M[1:]
+
+    def _condense_constant(self, c):
+        """:meth:`_condense` for sensitivities the same at every interval (the exponential
+        integrator's): Θ is block Toeplitz, Θ_kj = Φ^{k−j} Γ, Θ0 row k is Φ^{k+1}, and the
+        free column f_{k+1} = Σ_{j≤k} Φ^{k−j} c_j; the powers by doubling, f by a
+        Hillis–Steele scan (log₂ N batched products instead of N)."""
+        M, N, fc = self._M, self.N, self.N * self.nu
+        Phi, Gam = self._Phi[0], self._Gam[0]
+        P = self._powers
+        b = 1
+        while b <= N:                                # P[b:2b] = Φ^b P[0:b]
+            Pb = P[b - 1] @ Phi
+            P[b:2 * b] = np.matmul(Pb, P[:min(b, N + 1 - b)])
+            b *= 2
+        G = np.matmul(P[:N], Gam)                    # Φ^i Γ
+        self._G[:N] = G
+        T = self._G[self._toeplitz]                  # (N, N, na, nu), zero above the diagonal
+        M[1:, :, :fc] = T.transpose(0, 2, 1, 3).reshape(N, self.na, fc)
+        M[1:, :, fc + 1:] = P[1:N + 1]
+        return self._free_column(c)
+
+    def _free_column(self, c):
+        """The free column of :meth:`_condense_constant` alone, Φ and its powers kept."""
+        M, N, fc, P = self._M, self.N, self.N * self.nu, self._powers
+        f = np.array(c, dtype=float)
+        s = 1
+        while s < N:                                 # f_k += Φ^s f_{k−s}
+            f[s:] += f[:-s] @ P[s].T
+            s *= 2
+        M[1:, :, fc] = f
         return M[1:]
 
     def _linearize(self, t, set_solver=True):
@@ -204,23 +182,36 @@ class RTIEngine:
             self._Zr[:] = zr
             self._Dr[:] = dr
         taus = Z[:N, nx:] + D
-        np.add(self._x_eq, Z[:N, :nx], out=self._xin)
-        np.add(self._tau0, taus, out=self._uin)
-        self._interval()
-        Bk = self._Bb.transpose(0, 2, 1)
-        self._Phi[:, :nx, :nx] = self._Ab.transpose(0, 2, 1)
-        self._Phi[:, :nx, nx:] = Bk
-        self._Gam[:, :nx, :] = Bk
-        Mk = self._condense(np.hstack([self._xn - self._x_eq - Z[1:, :nx], taus - Z[1:, nx:]]))
-        QM = np.matmul(self._Qs, Mk).reshape(N * na, -1)
-        Th = Mk[:, :, :fc].reshape(N * na, fc)
-        TQM = Th.T @ QM                               # [ΘᵀQΘ | ΘᵀQ f | ΘᵀQ Θ0]
+        iv = self.intervals
+        np.add(self._x_eq, Z[:N, :nx], out=iv.xin)
+        np.add(self._tau0, taus, out=iv.uin)
+        iv()
+        c = np.hstack([iv.xn - self._x_eq - Z[1:, :nx], taus - Z[1:, nx:]])
+        held = not iv.changed and self._condensed  # the same Φ, Γ: only the free column
+        if held:
+            Mk = self._free_column(c)
+        else:
+            self.linearizations += 1
+            self._Phi[:, :nx, :nx] = iv.A
+            self._Phi[:, :nx, nx:] = iv.B
+            self._Gam[:, :nx, :] = iv.B
+            constant = iv.name == "exponential"
+            Mk = self._condense_constant(c) if constant else self._condense(c)
         H, g, lo, hi = self._H, self._g, self._lo, self._hi
-        H[:fc, :fc] = 2.0 * TQM[:, :fc]
-        H[np.arange(fc), np.arange(fc)] += 2.0 * self._rd
         qz = np.einsum("kij,kj->ki", self._Qs, Z[1:] - self._Zr).reshape(-1)
-        g[:fc] = 2.0 * (TQM[:, fc] + Th.T @ qz + self._rd * (D - self._Dr).reshape(-1))
-        self._G0[:fc] = 2.0 * TQM[:, fc + 1:]
+        rd = self._rd * (D - self._Dr).reshape(-1)
+        if held:                                      # H, G0, A, L0 as they were
+            Th = self._Th
+            qf = np.einsum("kij,kj->ki", self._Qs, Mk[:, :, fc]).reshape(-1)
+            g[:fc] = 2.0 * (Th.T @ (qf + qz) + rd)
+        else:
+            QM = np.matmul(self._Qs, Mk).reshape(N * na, -1)
+            Th = Mk[:, :, :fc].reshape(N * na, fc)
+            TQM = Th.T @ QM                           # [ΘᵀQΘ | ΘᵀQ f | ΘᵀQ Θ0]
+            H[:fc, :fc] = 2.0 * TQM[:, :fc]
+            H[np.arange(fc), np.arange(fc)] += 2.0 * self._rd
+            g[:fc] = 2.0 * (TQM[:, fc] + Th.T @ qz + rd)
+            self._G0[:fc] = 2.0 * TQM[:, fc + 1:]
         lo[:fc] = -self._rate - D.reshape(-1)
         hi[:fc] = self._rate - D.reshape(-1)
         if nt:
@@ -228,19 +219,22 @@ class RTIEngine:
             lo[n:n + nt] = self._lo_tau - base
             hi[n:n + nt] = self._hi_tau - base
         if ns:
-            CM = np.matmul(self._C, Mk)                # (N, ns, columns of M)
-            CT = CM[:, :, :fc].reshape(N * ns, fc)
-            CT0 = CM[:, :, fc + 1:].reshape(N * ns, na)
-            y = (CM[:, :, fc] + Z[1:] @ self._C.T).reshape(-1)
             r1, r2 = nt + N * ns, nt + 2 * N * ns
-            self._A[nt:r1, :fc], self._A[r1:r2, :fc] = CT, CT
-            self._L0[nt:r1], self._L0[r1:r2] = CT0, CT0
+            y = ((Mk[:, :, fc] + Z[1:]) @ self._C.T).reshape(-1)
+            if not held:
+                CM = np.matmul(self._C, Mk)            # (N, ns, columns of M)
+                CT = CM[:, :, :fc].reshape(N * ns, fc)
+                CT0 = CM[:, :, fc + 1:].reshape(N * ns, na)
+                self._A[nt:r1, :fc], self._A[r1:r2, :fc] = CT, CT
+                self._L0[nt:r1], self._L0[r1:r2] = CT0, CT0
             lo[n + nt:n + r1] = self._lo_s - y
             hi[n + r1:n + r2] = self._hi_s - y
-        self._Th, self._Th0 = Th, Mk[:, :, fc + 1:].reshape(N * na, na)
+        if not held:
+            self._Th, self._Th0 = Th, Mk[:, :, fc + 1:].reshape(N * na, na)
         self._zbar = (Z[1:] + Mk[:, :, fc]).reshape(-1)
-        if set_solver and self._dense:
+        if set_solver and self._dense and not held:
             self.solver.set_matrices(H, self._A)
+        self._condensed = True
         self._ready = True
 
     def reset(self):
@@ -249,13 +243,14 @@ class RTIEngine:
         so the first sample is a feedback phase like every other, not a preparation too."""
         self._last = None
         self.solver.reset()
-        if not self._at_goal:          # (the 7-mode seed arm's linearization takes 2 s)
+        if not self._at_goal:          # (skipped when the solver holds the goal's QP already)
             self._Z[:] = 0.0
             self._D[:] = 0.0
             self._linearize(0.0)
             self._at_goal = True
         self._ready = True
         self.solve_times, self.prepare_times = [], []
+        self.linearizations = 0
         self.timed_out = False
 
     def prepare(self, t_next, prev):

@@ -65,6 +65,9 @@ class MPCProblem:
         Iteration cap of the ``'daqp'`` solver per sample.
     deadline : float, optional
         Time budget of one controller call (s); None: the control period.
+    integrator : str, optional
+        NMPC-RTI prediction integrator, one of
+        :data:`~flexarm_ocp.control.mpc_intervals.INTEGRATORS`.
     reference : callable, optional
         ``reference(t, N)`` of a tracked plan (:func:`~flexarm_ocp.control.mpc_support.plan_reference`).
     estimator : SampledLQGController, optional
@@ -94,6 +97,7 @@ class MPCProblem:
     warm_start: bool = True
     max_iter: int = 500
     deadline: float | None = None
+    integrator: str = "auto"
     reference: Callable | None = field(default=None, repr=False)
     estimator: object = field(default=None, repr=False)
     spillover_radius: float = float("nan")

@@ -83,12 +83,22 @@ class MPCSolver:
         the fallback.
     warm_start : bool, optional
         Start each QP from the last solution or working set (default).
+    integrator : {'auto', 'rk4', 'exponential'}, optional
+        How NMPC-RTI (``kind='nmpc'``) predicts one period and its sensitivities: ``'rk4'``,
+        RK4 substeps (ω_max h ≤ 1) with the exact Jacobians of every interval;
+        ``'exponential'``, the second-order exponential integrator ETD2RK with the
+        linearization at the sample's predicted state (exact for linear dynamics at any
+        mode frequency, two model evaluations per interval; the QP's sensitivities are that
+        linearization's, so the iteration converges more slowly far from it);
+        ``'auto'`` (default): RK4 where its estimated cost fits a quarter of the period.
+        Linear MPC ignores it.
     """
 
     qp: str | None = None
     deadline: float | None = None
     max_iter: int = 500
     warm_start: bool = True
+    integrator: str = "auto"
 
     def name(self):
         """The QP solver's name, the default filled in.

@@ -14,6 +14,7 @@ from ..core.options import Limits, angle_bounds
 from ..core.validation import integer, not_allowed, one_of, positive, vector
 from ..model.lagrangian import FlexibleArmModel
 from .design import lqr
+from .mpc_intervals import INTEGRATORS
 from .mpc_qp import SOLVER_NAMES, available
 from .mpc_realtime import MPCSolver
 from .mpc_support import projection, spillover_radius
@@ -268,10 +269,11 @@ def checked(horizon, control_period, kind, prediction, soft_penalty, solver, lim
     if not isinstance(name, str) or name not in SOLVER_NAMES or not available(name):
         raise not_allowed("solver", solver, "use one of "
                           + ", ".join(k for k in SOLVER_NAMES if available(k))
-                          + " or fa.MPCSolver(qp=, deadline=, max_iter=)")
+                          + " or fa.MPCSolver(qp=, deadline=, max_iter=, integrator=)")
     if settings.deadline is not None:
         positive(settings.deadline, "solver.deadline")
     integer(settings.max_iter, "solver.max_iter", 1, 10**6)
+    one_of(settings.integrator, "solver.integrator", INTEGRATORS)
     settings = dataclasses.replace(settings, qp=name)
     limits = Limits() if limits is None else limits
     if not isinstance(limits, Limits):
