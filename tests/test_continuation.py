@@ -10,6 +10,7 @@ import pytest
 import flexarm_ocp as fa
 from flexarm_ocp.planning.continuation import (
     BISECTION_TOLERANCE,
+    CONTINUATION_ITERATIONS,
     CONTINUATION_SOLVES,
     SAFE_FACTOR,
     continue_down,
@@ -22,8 +23,9 @@ def _boundary(T_feasible, cold_limit):
 
     def attempt(T, warm, max_iter):
         calls.append((T, warm is not None))
+        assert max_iter == (None if warm is None else CONTINUATION_ITERATIONS)
         ok = T >= T_feasible and (warm is not None or T >= cold_limit)
-        return SimpleNamespace(converged=ok, duration=T)
+        return SimpleNamespace(converged=ok, duration=T, iterations=12 if ok else max_iter or 999)
     return attempt, calls
 
 
@@ -44,6 +46,8 @@ def test_continuation_names_the_boundary_of_an_infeasible_target():
     assert len(calls) <= CONTINUATION_SOLVES
     assert c.durations[:2] == (pytest.approx(2.0), pytest.approx(3.0))   # went up first
     assert "1.37" in c.line() or f"{c.shortest:.4g}" in c.line()
+    # every solve with its iterations: a failed step spent its cap
+    assert c.iterations[0] == 999 and f"✗ ({CONTINUATION_ITERATIONS})" in c.line()
 
 
 def test_continuation_reports_when_nothing_converges():

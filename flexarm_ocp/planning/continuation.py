@@ -31,7 +31,7 @@ CONTINUATION_SOLVES = 12
 #: the bisection stops when the converged and the failed durations are this close (relative)
 BISECTION_TOLERANCE = 0.02
 #: IPOPT's limit per continuation step (a warm-started step converges in tens)
-CONTINUATION_ITERATIONS = 150
+CONTINUATION_ITERATIONS = 60
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,8 @@ class Continuation:
         Every duration tried, in order.
     converged : tuple of bool
         Whether each converged.
+    iterations : tuple of int
+        IPOPT iterations of each (0 when the solve raised).
     seconds : float
         Wall time of the continuation.
     """
@@ -56,6 +58,7 @@ class Continuation:
     shortest: float | None
     durations: tuple
     converged: tuple
+    iterations: tuple
     seconds: float
 
     def fields(self, draft, req, suffix):
@@ -86,15 +89,16 @@ class Continuation:
 
     def line(self):
         """One line for a plan's message."""
-        tried = ", ".join(f"{T:.4g}{'' if ok else '✗'}" for T, ok in
-                          zip(self.durations, self.converged))
+        tried = ", ".join(f"{T:.4g}{'' if ok else '✗'} ({n})" for T, ok, n in
+                          zip(self.durations, self.converged, self.iterations))
         if self.plan is not None:
-            return (f"reached by continuation in the duration ({tried} s; "
+            return (f"reached by continuation in the duration (s (iterations): {tried}; "
                     f"{self.seconds:.1f} s)")
         if self.shortest is None:
-            return f"the continuation in the duration found no converging move ({tried} s)"
+            return ("the continuation in the duration found no converging move "
+                    f"(s (iterations): {tried})")
         return (f"the shortest duration that converged, by continuation from "
-                f"{self.durations[0]:.4g} s, is {self.shortest:.4g} s ({tried} s; "
+                f"{self.durations[0]:.4g} s, is {self.shortest:.4g} s (s (iterations): {tried}; "
                 f"{self.seconds:.1f} s): ask for that, or relax the limits")
 
 
@@ -121,18 +125,20 @@ def continue_down(attempt, target, T_min, say=None):
     say = say or (lambda message: None)
     t0 = time.perf_counter()
     T_ok = max(SAFE_FACTOR * T_min, 1.05 * target)
-    durations, ok = [], []
+    durations, ok, its = [], [], []
     say(f"continuation in the duration: first {T_ok:.4g} s, then down to {target:.4g} s")
     for _ in range(UP_TRIES):   # a move that converges: longer until one does
         durations.append(T_ok)
         best = attempt(T_ok, None, None)
         ok.append(best is not None and best.converged)
+        its.append(0 if best is None else int(best.iterations))
         if ok[-1]:
             break
         T_ok *= UP_FACTOR
         say(f"continuation: no convergence; trying {T_ok:.4g} s")
     if not ok[-1]:
-        return Continuation(None, None, tuple(durations), tuple(ok), time.perf_counter() - t0)
+        return Continuation(None, None, tuple(durations), tuple(ok), tuple(its),
+                            time.perf_counter() - t0)
     step = 0.5 * (T_ok - target)   # the first step goes halfway
     T_bad = None                   # the longest duration below T_ok that failed
     while len(durations) < CONTINUATION_SOLVES:
@@ -142,17 +148,19 @@ def continue_down(attempt, target, T_min, say=None):
         say(f"continuation: {T:.4g} s from the plan of {T_ok:.4g} s")
         p = attempt(T, best, CONTINUATION_ITERATIONS)
         ok.append(p is not None and p.converged)
+        its.append(0 if p is None else int(p.iterations))
         if ok[-1]:
             best, T_ok = p, T
             if T <= target:
-                return Continuation(best, T, tuple(durations), tuple(ok),
+                return Continuation(best, T, tuple(durations), tuple(ok), tuple(its),
                                     time.perf_counter() - t0)
             step = min(2 * step, T_ok - target)
         else:
             T_bad = T
         if T_bad is not None and T_ok - T_bad < BISECTION_TOLERANCE * T_ok:
             break
-    return Continuation(None, T_ok, tuple(durations), tuple(ok), time.perf_counter() - t0)
+    return Continuation(None, T_ok, tuple(durations), tuple(ok), tuple(its),
+                        time.perf_counter() - t0)
 
 
 def unreached_message(draft, req):

@@ -66,7 +66,7 @@ __all__ = ["plan", "rigid_minimum_time", "rigid_baseline", "DEFAULT_WEIGHTS"]
 
 #: IPOPT's limit for the first, direct solve of a fast move (below SAFE_FACTOR × the rigid
 #: bound): beyond it the continuation in the duration takes over
-FAST_FIRST_ITERATIONS = 300
+FAST_FIRST_ITERATIONS = 100
 
 # set while plan() calls itself (the free-time first step, the continuation)
 _NESTED = contextvars.ContextVar("flexarm_plan_nested", default=False)
