@@ -124,6 +124,7 @@ def test_old_plan_keywords_warn_and_plan_the_same(seed2):
     np.testing.assert_array_equal(new.tau_knots, positional.tau_knots)
 
 
+@pytest.mark.slow
 def test_free_time_spellings_agree(seed2):
     grid = fa.Grid(intervals=20, degree=2)
     new = fa.plan(seed2, np.pi / 2, duration=fa.FreeTime(), grid=grid, verify=False)

@@ -177,6 +177,7 @@ def test_warm_start_from_an_earlier_plan_converges_faster():
     assert near.success and near.iterations <= first.iterations
 
 
+@pytest.mark.slow
 def test_warm_start_on_the_same_grid_starts_at_the_earlier_solution():
     """The warm plan's own variables are the initial point (its accelerations solve the
     dynamics); resampling its polynomials started at a constraint violation of 8e4."""

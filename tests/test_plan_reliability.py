@@ -241,6 +241,7 @@ def test_cli_bad_but_parseable_plans_are_refused_in_one_line(argv, says, tmp_pat
     assert time.perf_counter() - t0 < 5.0
 
 
+@pytest.mark.slow
 def test_cli_one_element_and_json_keep_stdout_one_object(tmp_path, capsys):
     out, err = judge(["plan", "--goal", "90deg", "--elements", "1", "--intervals", "30",
                       "--json"], tmp_path, capsys, code=0)
@@ -249,6 +250,7 @@ def test_cli_one_element_and_json_keep_stdout_one_object(tmp_path, capsys):
     assert "iter" not in err
 
 
+@pytest.mark.slow
 def test_cli_text_mode_reports_progress_on_stderr(tmp_path, capsys):
     out, err = judge(["plan", "--goal", "90deg", "--elements", "1", "--intervals", "30"],
                      tmp_path, capsys, code=0)
@@ -355,6 +357,7 @@ def test_ctrl_c_inside_the_replays(prefix):
     assert latency < 1.5
 
 
+@pytest.mark.slow
 def test_ctrl_c_inside_the_flexible_ipopt_solve():
     """The SIGINT arrives while IPOPT runs compiled code (armed at its first iteration, on a
     solve of about 50 iterations of 0.1 s): KeyboardInterrupt, not a failed plan."""

@@ -42,6 +42,7 @@ def test_vibration_modes_match_the_free_joint_modal_analysis(rig):
     assert np.all((z > 0) & (z < 0.2))
 
 
+@pytest.mark.slow
 def test_shaped_move_is_rest_to_rest_and_verified(rig, zv, unshaped):
     assert zv.success and zv.verified and zv.kind == "zv-shaped"
     assert zv.duration == pytest.approx(0.8)
@@ -54,6 +55,7 @@ def test_shaped_move_is_rest_to_rest_and_verified(rig, zv, unshaped):
     assert zv.residual_vibration < 0.03 * unshaped.residual_vibration
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change", ["-20%", "+25%"])
 def test_residual_ratio_follows_the_shapers_V_off_design(rig, zv, unshaped, change):
     # linear theory: every mode's residual vibration is the base move's times V(ω, ζ); on the
@@ -65,6 +67,7 @@ def test_residual_ratio_follows_the_shapers_V_off_design(rig, zv, unshaped, chan
     assert shaped / base == pytest.approx(zv.shaper.residual_vibration(w[0], z[0]), rel=0.2)
 
 
+@pytest.mark.slow
 def test_sensitivity_at_the_nominal_value_is_the_plans_own_replay(zv):
     s = fa.sensitivity(zv, "payload.mass", [0.0, "x1"])
     assert s.values.tolist() == [0.0, 0.0] and s.nominal == 0.0
@@ -76,6 +79,7 @@ def test_sensitivity_at_the_nominal_value_is_the_plans_own_replay(zv):
     assert len(fig.axes[0].lines) == 2
 
 
+@pytest.mark.slow
 def test_shaped_move_files_and_summary(zv, tmp_path):
     zv.to_csv(tmp_path / "zv.csv")
     t, x, tau = zv.fine_grid()
@@ -85,6 +89,7 @@ def test_shaped_move_files_and_summary(zv, tmp_path):
     assert fa.read_trajectory_csv(tmp_path / "zv.csv")["t"][-1] == pytest.approx(0.8)
 
 
+@pytest.mark.slow
 def test_bad_requests(rig, zv):
     with pytest.raises(PlanInputError, match="shaper alone lasts"):
         fa.shaped_move(rig, GOAL, kind="zvd", duration=0.1)
