@@ -161,6 +161,7 @@ def test_small_transient_matches_the_floating_frame_model():
     assert np.abs(a.tip_position - b.tip_position).max() < 1e-8
 
 
+@pytest.mark.slow
 def test_energy_is_conserved_on_an_undamped_free_swing():
     """The seed arm released from rest, horizontal and undeformed, under gravity (CVODES at
     rtol 1e-10): total energy within 1e-6 of the largest kinetic energy (measured 1e-12)."""

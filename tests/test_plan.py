@@ -313,6 +313,7 @@ def test_replay_hold_is_used_and_checked():
         plan(_paper(1), goal=np.pi / 2, duration=1.0, replay_hold=-1.0)
 
 
+@pytest.mark.slow
 def test_durations_near_the_rigid_bound_fail_with_a_hint():
     """Just above the rigid bang-bang minimum time: refused as input (exit 2) when even the
     rigid arm with continuous torques cannot make it, or a solver failure whose message names

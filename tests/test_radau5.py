@@ -74,6 +74,7 @@ def test_released_seed_arm_matches_cvodes(model):
     assert out.steps < ref.steps / 20
 
 
+@pytest.mark.slow
 def test_two_link_arm_under_gravity_matches_cvodes():
     m = FlexibleArmModel(load_arm("two-link", elements=2).replace(gravity=9.81))
     kw = dict(x0=np.zeros(m.nq), torque=[0.5, 0.1])

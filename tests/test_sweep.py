@@ -32,6 +32,7 @@ def serial():
     return fa.sweep(SMALL, workers=1)
 
 
+@pytest.mark.slow
 def test_cluster_rows_equal_serial_rows(serial, tmp_path):
     res = fa.sweep(SMALL, workers=2, out=str(tmp_path / "r.csv"))
     assert res.engine == "local cluster of 2 processes"
@@ -90,6 +91,7 @@ def test_robust_plan_rows_equal_the_command_line_json(tmp_path, capsys):
     assert row["robust.worst_predicted_m"] > 0
 
 
+@pytest.mark.slow
 def test_lqr_rows_equal_the_command_line_json(tmp_path, capsys):
     """An LQR study over payloads gives 'flexarm lqr ARM.toml --json' of each case's arm."""
     res = fa.sweep({"arm": "lab-rig", "task": "lqr",
@@ -157,6 +159,7 @@ def test_identify_rows_from_two_starts_equal_the_command_line_json(tmp_path, cap
                        "vary": {"elements": [2, 3]}}, base=str(tmp_path))
 
 
+@pytest.mark.slow
 def test_sensitivity_rows_equal_the_command_line_json(tmp_path, capsys):
     """The study's replay of a plan.csv equals 'flexarm sensitivity plan.csv --json'."""
     plan_csv = str(tmp_path / "plan.csv")
