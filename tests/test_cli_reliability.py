@@ -466,3 +466,20 @@ def test_lazy_package_keeps_every_public_name():
 def test_method_names_of_the_parser_are_the_integrators():
     from flexarm_ocp.simulation.integrators import METHODS
     assert common.METHOD_NAMES == tuple(sorted(METHODS))
+
+
+def test_an_earlier_interrupt_does_not_stop_a_later_computation():
+    """A Ctrl-C recorded inside one block (and so still reported by ``requested()`` for the
+    command line) is not raised again by ``check()`` outside any block, nor inside the next."""
+    from flexarm_ocp.core import interrupt
+    with pytest.raises(KeyboardInterrupt):
+        with interruptible():
+            signal.raise_signal(signal.SIGINT)
+    assert interrupt.requested()
+    try:
+        interrupt.check()                     # outside a block: nothing stale raised
+        with interruptible():
+            interrupt.check()                 # a new block starts without the old record
+    except KeyboardInterrupt:                 # (pytest would take it for the user's Ctrl-C)
+        pytest.fail("a Ctrl-C recorded by an earlier block was raised again")
+    assert not interrupt.requested()

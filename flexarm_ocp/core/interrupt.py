@@ -90,10 +90,14 @@ def requested() -> bool:
 def check() -> None:
     """Raise :class:`KeyboardInterrupt` if Ctrl-C was pressed inside the current block.
 
+    Outside any block it does nothing: the record of an earlier block (kept for
+    :func:`requested`, which the command line reads after its block ended) must not stop a
+    later computation — a sweep after an interrupted simulation, say.
+
     Raises
     ------
     KeyboardInterrupt
         When a SIGINT was recorded and swallowed by compiled code.
     """
-    if _state["requested"]:
+    if _state["requested"] and _state["depth"] > 0:
         raise KeyboardInterrupt
